@@ -1,0 +1,1 @@
+"""Subcommands of the ``jamshear`` command line (one module each)."""

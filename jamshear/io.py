@@ -1,0 +1,231 @@
+"""HDF5 files, atomic writes and checkpoints (docs/file-format.md).
+
+Every file jamshear writes goes to a temporary file in the target directory, is flushed
+and fsync-ed, and is then renamed over the target (``os.replace`` is atomic on POSIX):
+a crash or a full disk never leaves a half-written file at the target and never destroys
+the previous version. Every file carries ``schema_version`` and ``kind`` attributes,
+checked on reading.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import h5py
+import numpy as np
+
+SCHEMA_VERSION = 1
+
+
+class FileFormatError(ValueError):
+    """A file is missing, unreadable, truncated, of another kind or another version."""
+
+
+def _version() -> str:
+    from jamshear import __version__
+
+    return __version__
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike):
+    """Yield a temporary path next to ``path``; on success rename it over ``path``.
+
+    On any exception the temporary file is removed and ``path`` is left untouched.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        with open(tmp, "rb+") as f:
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+        with contextlib.suppress(OSError):
+            dfd = os.open(path.parent, os.O_RDONLY)
+            os.fsync(dfd)
+            os.close(dfd)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+def _set_attrs(obj, attrs: dict[str, Any]) -> None:
+    for key, val in attrs.items():
+        if val is None:
+            continue
+        if isinstance(val, (dict, list, tuple)) and not (
+            isinstance(val, (list, tuple)) and all(isinstance(v, (int, float)) for v in val)
+        ):
+            val = json.dumps(val)
+        obj.attrs[key] = val
+
+
+def write_h5(
+    path, datasets: dict[str, np.ndarray], attrs: dict[str, Any], kind: str,
+    units: dict[str, str] | None = None,
+) -> None:
+    """Atomically write ``datasets`` (names may contain ``/`` groups) and ``attrs``."""
+    units = units or {}
+    with atomic_path(path) as tmp:
+        with h5py.File(tmp, "w") as f:
+            f.attrs["kind"] = kind
+            f.attrs["schema_version"] = SCHEMA_VERSION
+            f.attrs["jamshear_version"] = _version()
+            _set_attrs(f, attrs)
+            for name, arr in datasets.items():
+                ds = f.create_dataset(name, data=np.asarray(arr))
+                if name in units:
+                    ds.attrs["units"] = units[name]
+
+
+def open_h5(path, kind: str | None = None, mode: str = "r") -> h5py.File:
+    """Open a jamshear HDF5 file, checking that it exists, is readable, is of ``kind``
+    and of this schema version. Raises :class:`FileFormatError` with the path named."""
+    path = Path(path)
+    if not path.exists():
+        raise FileFormatError(f"file not found: {str(path)!r}")
+    try:
+        f = h5py.File(path, mode)
+    except OSError as e:
+        raise FileFormatError(
+            f"cannot read {str(path)!r} as HDF5 (truncated or corrupt?): {e}"
+        ) from None
+    try:
+        got_kind = f.attrs.get("kind")
+        version = f.attrs.get("schema_version")
+        if version is None or got_kind is None:
+            raise FileFormatError(f"{str(path)!r} is not a jamshear file (no schema_version)")
+        if int(version) != SCHEMA_VERSION:
+            raise FileFormatError(
+                f"{str(path)!r} has schema_version={int(version)}, this jamshear reads "
+                f"version {SCHEMA_VERSION}"
+            )
+        if kind is not None and str(got_kind) != kind:
+            raise FileFormatError(f"{str(path)!r} is a {got_kind!s} file, expected {kind}")
+    except BaseException:
+        f.close()
+        raise
+    return f
+
+
+def read_attrs(f: h5py.File) -> dict[str, Any]:
+    out = {}
+    for k, v in f.attrs.items():
+        if isinstance(v, bytes):
+            v = v.decode()
+        if isinstance(v, np.generic):
+            v = v.item()
+        if isinstance(v, str) and v[:1] in "[{":
+            with contextlib.suppress(ValueError):
+                v = json.loads(v)
+        out[k] = v
+    return out
+
+
+# ---------------------------------------------------------------- packings
+
+
+class Packings(NamedTuple):
+    """A batch of S relaxed packings at γ = 0 (all arrays float64)."""
+
+    positions: np.ndarray  # (S, N, 2) real coordinates in [0, L)² [d0]
+    diameters: np.ndarray  # (S, N) [d0]
+    box_size: np.ndarray  # (S,) L [d0]
+    phi: np.ndarray  # (S,) packing fraction
+
+    @property
+    def n_samples(self) -> int:
+        return self.positions.shape[0]
+
+    @property
+    def n_particles(self) -> int:
+        return self.positions.shape[1]
+
+    def select(self, idx) -> "Packings":
+        idx = np.asarray(idx)
+        return Packings(*(np.asarray(a)[idx] for a in self))
+
+
+PACKING_UNITS = {
+    "positions": "d0",
+    "diameters": "d0",
+    "box_size": "d0",
+    "phi": "1",
+    "energy": "k d0^2",
+    "pressure": "k",
+    "sigma": "k",
+    "max_force": "k d0",
+    "z": "1",
+    "n_rattlers": "1",
+    "phi_J": "1",
+    "seed": "1",
+}
+
+
+def write_packings(path, packings: Packings, extra: dict[str, np.ndarray], attrs: dict) -> None:
+    data = dict(zip(Packings._fields, packings))
+    data.update(extra)
+    write_h5(path, data, attrs, kind="packings", units=PACKING_UNITS)
+
+
+def read_packings(path) -> tuple[Packings, dict[str, Any]]:
+    """Read a packing file; returns ``(Packings, attrs)``."""
+    with open_h5(path, kind="packings") as f:
+        try:
+            pk = Packings(*(np.asarray(f[name][()], dtype=np.float64) for name in Packings._fields))
+        except KeyError as e:
+            raise FileFormatError(f"{str(path)!r} lacks dataset {e}") from None
+        attrs = read_attrs(f)
+    s, n, d = pk.positions.shape if pk.positions.ndim == 3 else (0, 0, 0)
+    if pk.positions.ndim != 3 or d != 2 or pk.diameters.shape != (s, n) or pk.box_size.shape != (s,):
+        raise FileFormatError(f"{str(path)!r}: inconsistent dataset shapes")
+    return pk, attrs
+
+
+def packing_hash(packings: Packings) -> str:
+    """SHA-256 of the packing arrays: identifies the exact input of a run."""
+    h = hashlib.sha256()
+    for a in packings:
+        h.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
+    return h.hexdigest()
+
+
+# ---------------------------------------------------------------- checkpoints
+
+
+def save_checkpoint(path, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
+    """Atomically write a checkpoint (``.npz`` of arrays plus a JSON ``meta`` entry)."""
+    payload = {k: np.asarray(v) for k, v in arrays.items()}
+    payload["__meta__"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as f:
+            np.savez(f, **payload)
+
+
+def load_checkpoint(path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    path = Path(path)
+    if not path.exists():
+        raise FileFormatError(f"checkpoint not found: {str(path)!r}")
+    try:
+        with np.load(path) as z:
+            arrays = {k: z[k] for k in z.files}
+    except Exception as e:  # zipfile / pickle / OS errors: all mean unusable
+        raise FileFormatError(f"cannot read checkpoint {str(path)!r}: {e}") from None
+    meta = json.loads(arrays.pop("__meta__").tobytes().decode())
+    return arrays, meta
+
+
+def write_json(path, obj) -> None:
+    with atomic_path(path) as tmp:
+        Path(tmp).write_text(json.dumps(obj, indent=2))
+
+

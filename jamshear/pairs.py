@@ -1,0 +1,180 @@
+"""Half pair lists (each pair once, i < j) for a shearing box (SPEC §12).
+
+A :class:`PairList` holds, per sample, a fixed number ``P`` of candidate pairs whose
+Lees–Edwards separation was below ``r_list = r_cut + skin`` when the list was built.
+Padding slots have ``i = j = N − 1`` and ``mask = False``; pairs are sorted by the key
+``i N + j`` so that per-pair data can follow a pair across rebuilds
+(:func:`carry_over`).
+
+Rebuild test (shear aware). Between builds a pair separation changes through the
+non-affine motion of its particles *and* through the strain: at fixed fractional
+coordinates ``Δx_ij = Δγ y_ij``. With ``u = max_i |L (s_i − s_i^build)|`` every pair that
+is now closer than ``r_cut`` was closer than ``r_cut + skin`` at the build provided
+
+    2 (1 + |γ|) u + |γ − γ_build| (r_cut + 2u) < skin,
+
+(since ``|y_ij|`` changes only by the non-affine motion). :func:`needs_rebuild` evaluates
+this bound. A build that finds more pairs than the capacity sets the sticky ``overflow``
+flag instead of dropping pairs silently; the runner then re-allocates and redoes the
+chunk.
+
+The build is a dense O(N²) search per sample (``lax.map`` over samples to bound memory):
+rebuilds are rare under oscillatory shear (the absorbing state barely moves), and for
+N ≤ 4000 one build costs milliseconds to a fraction of a second.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jamshear.space import minimum_image
+
+Array = jnp.ndarray
+
+
+class PairList(NamedTuple):
+    """Half pair list of a batch of samples (leading axes ``...``; one sample: none)."""
+
+    i: Array  # (..., P) int32, first particle of the pair (i < j)
+    j: Array  # (..., P) int32, second particle
+    mask: Array  # (..., P) bool, True for real pairs
+    dij: Array  # (..., P) float64, contact distance (d_i + d_j)/2 [d0]
+    s_ref: Array  # (..., N, 2) fractional positions at the build
+    gamma_ref: Array  # (...) strain at the build
+    count: Array  # (...) int32, candidate pairs found at the last build
+    overflow: Array  # (...) bool, sticky: some build found more than P pairs
+
+
+def _candidates_one(s, L, gamma, r_list):
+    """(N, N) bool matrix of pairs i < j with |r_ij| < r_list (one sample)."""
+    n = s.shape[0]
+    dr = minimum_image(s[:, None, :] - s[None, :, :], L, gamma)
+    r2 = jnp.sum(dr * dr, axis=-1)
+    upper = jnp.arange(n)[:, None] < jnp.arange(n)[None, :]
+    return upper & (r2 < r_list * r_list)
+
+
+def _build_one(s, diameters, L, gamma, r_list, capacity):
+    n = s.shape[0]
+    cand = _candidates_one(s, L, gamma, r_list)
+    count = jnp.sum(cand, dtype=jnp.int32)
+    i, j = jnp.nonzero(cand, size=capacity, fill_value=n - 1)
+    i = i.astype(jnp.int32)
+    j = j.astype(jnp.int32)
+    mask = jnp.arange(capacity) < count
+    dij = 0.5 * (diameters[i] + diameters[j])
+    return i, j, mask, dij, count
+
+
+def build(s, diameters, L, gamma, r_list: float, capacity: int) -> PairList:
+    """Build the half pair list of ``s`` in the box ``B(γ)`` (jitted; see :func:`build_fn`).
+
+    Args:
+      s: fractional positions ``(..., N, 2)``.
+      diameters: ``(..., N)``.
+      L, gamma: ``(...)``.
+      r_list: list radius ``r_cut + skin`` (static).
+      capacity: pairs per sample (static).
+    """
+    return _build_jit(s, diameters, L, gamma, float(r_list), int(capacity))
+
+
+def build_fn(s, diameters, L, gamma, r_list: float, capacity: int) -> PairList:
+    """Traceable form of :func:`build` (use inside jitted code)."""
+    s = jnp.asarray(s)
+    batch = s.shape[:-2]
+    n = s.shape[-2]
+    L = jnp.broadcast_to(jnp.asarray(L, s.dtype), batch)
+    gamma = jnp.broadcast_to(jnp.asarray(gamma, s.dtype), batch)
+    diameters = jnp.broadcast_to(diameters, batch + (n,))
+
+    def one(args):
+        return _build_one(*args, r_list, capacity)
+
+    if batch:
+        flat = (
+            s.reshape((-1, n, 2)),
+            diameters.reshape((-1, n)),
+            L.reshape(-1),
+            gamma.reshape(-1),
+        )
+        i, j, mask, dij, count = jax.lax.map(one, flat)
+        i, j, mask, dij = (x.reshape(batch + (capacity,)) for x in (i, j, mask, dij))
+        count = count.reshape(batch)
+    else:
+        i, j, mask, dij, count = one((s, diameters, L, gamma))
+    return PairList(i, j, mask, dij, s, gamma, count, count > capacity)
+
+
+def count_candidates(s, L, gamma, r_list: float) -> np.ndarray:
+    """Number of pairs closer than ``r_list`` per sample (host helper for sizing)."""
+    s = jnp.asarray(s)
+    batch = s.shape[:-2]
+    n = s.shape[-2]
+    L = jnp.broadcast_to(jnp.asarray(L, s.dtype), batch)
+    gamma = jnp.broadcast_to(jnp.asarray(gamma, s.dtype), batch)
+    f = lambda a, b, c: _count_one(a, b, c, r_list)  # noqa: E731
+    if not batch:
+        return np.asarray(f(s, L, gamma))
+    flat = zip(s.reshape((-1, n, 2)), L.reshape(-1), gamma.reshape(-1))
+    return np.array([int(f(a, b, c)) for a, b, c in flat]).reshape(batch)
+
+
+_build_jit = jax.jit(build_fn, static_argnums=(4, 5))
+
+
+@partial(jax.jit, static_argnums=3)
+def _count_one(s, L, gamma, r_list):
+    return jnp.sum(_candidates_one(s, L, gamma, r_list))
+
+
+def suggest_capacity(count, factor: float = 1.3, quantum: int = 256) -> int:
+    """Capacity with head-room for ``count`` candidate pairs, rounded up to a multiple
+    of ``quantum`` so that small changes in the count do not trigger recompilation."""
+    need = factor * float(np.max(count)) + 1
+    return int(quantum * max(1, np.ceil(need / quantum)))
+
+
+def max_nonaffine_displacement(s, s_ref, L) -> Array:
+    """``max_i |L (s_i − s_i^ref)|`` per sample, shape ``(...)``."""
+    du = s - s_ref
+    return jnp.asarray(L) * jnp.sqrt(jnp.max(jnp.sum(du * du, axis=-1), axis=-1))
+
+
+def needs_rebuild(pairs: PairList, s, L, gamma, r_cut: float, skin: float) -> Array:
+    """Shear-aware rebuild test (module docstring), one bool per sample ``(...)``."""
+    u = max_nonaffine_displacement(s, pairs.s_ref, L)
+    drift = 2.0 * (1.0 + jnp.abs(gamma)) * u + jnp.abs(gamma - pairs.gamma_ref) * (
+        r_cut + 2.0 * u
+    )
+    return drift >= skin
+
+
+def pair_keys(pairs: PairList, n: int) -> Array:
+    """Sort keys ``i N + j`` (padding has the largest key), shape ``(..., P)``."""
+    return pairs.i.astype(jnp.int64 if jax.config.jax_enable_x64 else jnp.int32) * n + pairs.j
+
+
+def carry_over(old: PairList, new: PairList, values, n: int, fill=0):
+    """Move per-pair ``values`` ``(..., P_old)`` from ``old`` slots to ``new`` slots.
+
+    Pairs present in both lists keep their value; new pairs get ``fill``.
+    """
+    k_old = pair_keys(old, n)
+    k_new = pair_keys(new, n)
+
+    def one(ko, kn, mo, v):
+        pos = jnp.clip(jnp.searchsorted(ko, kn), 0, ko.shape[-1] - 1)
+        hit = (ko[pos] == kn) & mo[pos]
+        return jnp.where(hit, v[pos], jnp.asarray(fill, v.dtype))
+
+    fn = one
+    for _ in range(k_new.ndim - 1):
+        fn = jax.vmap(fn)
+    out = fn(k_old, k_new, old.mask, values)
+    return jnp.where(new.mask, out, jnp.asarray(fill, out.dtype))
