@@ -1,0 +1,82 @@
+"""Streaming accumulators of the oscillatory run (SPEC §5–7): nothing grows with steps.
+
+Every cycle: ``Σ_n σ(θ_n) sin kθ_n`` and ``Σ_n σ(θ_n) cos kθ_n`` for k = 1..K over the
+cycle's ``n_step`` uniform phases (rectangle rule, spectrally accurate for periodic
+integrands), turned into G'_k, G''_k by
+:func:`jamshear.analysis.moduli.harmonics_from_sums` at the cycle end.
+
+Measured cycle (the last): the non-affine trajectory relative to the cycle start,
+``d_i(θ_n) = r̃_i(θ_n) − r̃_i(0) = L (s_n − s_0)`` (small, so the sums lose no digits),
+summed plain and weighted with ``sin kθ_n``, ``cos kθ_n``
+(:func:`jamshear.analysis.fourier.coefficients_from_sums` adds ``r̃_i(0)`` back to R), and
+the per-pair count of contact changes (for N_cc).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+
+Array = jnp.ndarray
+
+
+class Accumulators(NamedTuple):
+    sum_sin: Array  # (B, K) Σ σ sin kθ over the current cycle [k]
+    sum_cos: Array  # (B, K) Σ σ cos kθ [k]
+    r_start: Array  # (B, N, 2) r̃ at the start of the measured cycle [d0]
+    sum_r: Array  # (B, N, 2) Σ (r̃ − r̃_start) [d0]
+    sum_r_sin: Array  # (B, K, N, 2) Σ (r̃ − r̃_start) sin kθ [d0]
+    sum_r_cos: Array  # (B, K, N, 2) Σ (r̃ − r̃_start) cos kθ [d0]
+    prev_contact: Array  # (B, P) bool, contact state at the previous step
+    toggles: Array  # (B, P) int32, contact changes of each pair in the measured cycle
+
+
+def init(batch: int, n: int, capacity: int, K: int, dtype=jnp.float64) -> Accumulators:
+    z = jnp.zeros
+    return Accumulators(
+        z((batch, K), dtype), z((batch, K), dtype), z((batch, n, 2), dtype),
+        z((batch, n, 2), dtype), z((batch, K, n, 2), dtype), z((batch, K, n, 2), dtype),
+        z((batch, capacity), bool), z((batch, capacity), jnp.int32),
+    )
+
+
+def harmonic_weights(theta, K: int):
+    """``(sin kθ, cos kθ)`` for k = 1..K, each ``(K,)``."""
+    kt = jnp.arange(1, K + 1, dtype=jnp.result_type(theta, jnp.float32)) * theta
+    return jnp.sin(kt), jnp.cos(kt)
+
+
+def update_stress(acc: Accumulators, sigma, sin_k, cos_k) -> Accumulators:
+    """Add one phase of ``σ (B,)`` to the harmonic sums."""
+    return acc._replace(
+        sum_sin=acc.sum_sin + sigma[:, None] * sin_k,
+        sum_cos=acc.sum_cos + sigma[:, None] * cos_k,
+    )
+
+
+def update_trajectory(acc: Accumulators, r_tilde, sin_k, cos_k, contact) -> Accumulators:
+    """Add one phase of the non-affine positions ``r̃ (B, N, 2)`` and the contact
+    state ``(B, P)`` to the measured-cycle sums."""
+    d = r_tilde - acc.r_start
+    return acc._replace(
+        sum_r=acc.sum_r + d,
+        sum_r_sin=acc.sum_r_sin + sin_k[None, :, None, None] * d[:, None],
+        sum_r_cos=acc.sum_r_cos + cos_k[None, :, None, None] * d[:, None],
+        prev_contact=contact,
+        toggles=acc.toggles + (contact != acc.prev_contact).astype(jnp.int32),
+    )
+
+
+def reset_stress(acc: Accumulators) -> Accumulators:
+    return acc._replace(sum_sin=jnp.zeros_like(acc.sum_sin),
+                        sum_cos=jnp.zeros_like(acc.sum_cos))
+
+
+def start_measurement(acc: Accumulators, r_tilde, contact) -> Accumulators:
+    """Zero the measured-cycle sums at the cycle start ``r̃ (B, N, 2)``."""
+    return acc._replace(
+        r_start=r_tilde, sum_r=jnp.zeros_like(acc.sum_r),
+        sum_r_sin=jnp.zeros_like(acc.sum_r_sin), sum_r_cos=jnp.zeros_like(acc.sum_r_cos),
+        prev_contact=contact, toggles=jnp.zeros_like(acc.toggles),
+    )

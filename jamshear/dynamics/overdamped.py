@@ -1,0 +1,150 @@
+"""Overdamped Euler dynamics in fractional coordinates (SPEC §2, paper Eq. 1).
+
+``ζ (dr_i/dt − γ̇ y_i e_x) = F_i`` becomes, with ``r = B(γ) s``, ``ζ B ds/dt = F(B s)``,
+integrated with the explicit Euler step
+
+    s_{n+1} = s_n + Δt_eff B(γ_n)⁻¹ F(B(γ_n) s_n) / ζ,     γ_n = γ0 sin θ_n.
+
+The affine motion is carried exactly by the box, so the scheme differs from the paper's
+real-coordinate Euler scheme only at O(Δt) (≈ 3e-5 relative in G' at ω = 1e-2, SPEC §2)
+and gives no spurious drift when particles cross the y boundary. ``s`` is never
+wrapped: ``L s`` is the unwrapped non-affine trajectory.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jamshear import energy as E
+from jamshear import pairs as P
+
+Array = jnp.ndarray
+
+
+class System(NamedTuple):
+    """Per-sample constants of a batch (leading axis B; one sample: no axis)."""
+
+    L: Array  # (B,) box side [d0]
+    diameters: Array  # (B, N) [d0]
+    gamma0: Array  # (B,) strain amplitude
+    k: Array  # (B,) spring constant [k]
+    zeta: Array  # (B,) drag coefficient [ζ]
+
+
+class ListParams(NamedTuple):
+    """Static pair-list parameters (hashable: part of the compiled program)."""
+
+    r_cut: float  # largest contact distance max d_ij [d0]
+    skin: float  # list skin [d0]
+    capacity: int  # pairs per sample
+
+
+class OverdampedState(NamedTuple):
+    s: Array  # (B, N, 2) fractional coordinates, unwrapped
+    pairs: P.PairList  # half pair list built at (pairs.s_ref, pairs.gamma_ref)
+    step: Array  # () int64, global step count n (θ_n = 2π (n mod n_step)/n_step)
+
+
+class StepAux(NamedTuple):
+    """What one step measured at the state *before* it (time t_n)."""
+
+    sigma: Array  # (B,) shear stress σ(θ_n), Eq. 6 [k]
+    contact: Array  # (B, P) bool, pairs in contact at t_n
+    rebuilt: Array  # () bool, the pair list was rebuilt at this step
+
+
+class Stepper(NamedTuple):
+    init: Callable[..., OverdampedState]
+    step: Callable[..., tuple]
+
+
+def pair_pass(s, pairs: P.PairList, L, gamma, k):
+    """Forces, stress and contacts in one pass over the pairs.
+
+    Returns ``(F (B, N, 2) lab-frame forces, σ (B,), contact (B, P))``.
+    """
+    dr, r, du, _, contact = E.pair_terms(s, pairs, L, gamma, k)
+    coef = -du / r
+    fij = coef[..., None] * dr
+    n = s.shape[-2]
+    force = E.scatter_add(fij, pairs.i, n) - E.scatter_add(fij, pairs.j, n)
+    sigma = -jnp.sum(dr[..., 0] * dr[..., 1] * coef, axis=-1) / jnp.asarray(L) ** 2
+    return force, sigma, contact
+
+
+def maybe_rebuild(pairs: P.PairList, s, system: System, gamma, lp: ListParams,
+                  per_pair=()):
+    """Rebuild the list (all samples) if any sample fails the shear-aware bound;
+    per-pair arrays in ``per_pair`` follow their pairs (:func:`jamshear.pairs.carry_over`).
+
+    Returns ``(pairs, per_pair, rebuilt)``.
+    """
+    need = jnp.any(P.needs_rebuild(pairs, s, system.L, gamma, lp.r_cut, lp.skin))
+    n = s.shape[-2]
+
+    def rebuild(args):
+        old, extra = args
+        new = P.build_fn(s, system.diameters, system.L, gamma, lp.r_cut + lp.skin,
+                         lp.capacity)
+        new = new._replace(overflow=new.overflow | old.overflow)
+        extra = tuple(P.carry_over(old, new, v, n, fill=jnp.zeros((), v.dtype))
+                      for v in extra)
+        return new, extra
+
+    pairs, per_pair = jax.lax.cond(need, rebuild, lambda a: a, (pairs, tuple(per_pair)))
+    return pairs, per_pair, need
+
+
+def overdamped(n_step: int, dt_eff: float, lp: ListParams) -> Stepper:
+    """Euler stepper of ``ζ B ds/dt = F(B s)`` with the strain ``γ_n = γ0 sin θ_n``.
+
+    Args:
+      n_step: steps per cycle; dt_eff: time step [τ0]; lp: pair-list parameters.
+    """
+
+    def init(s, system: System, step=0) -> OverdampedState:
+        s = jnp.asarray(s)
+        step = jnp.asarray(step, jnp.int64)
+        gamma = system.gamma0 * jnp.sin(2 * jnp.pi * jnp.mod(step, n_step) / n_step)
+        pairs = P.build_fn(s, system.diameters, system.L, gamma, lp.r_cut + lp.skin,
+                           lp.capacity)
+        return OverdampedState(s, pairs, step)
+
+    def step(state: OverdampedState, system: System, per_pair=()):
+        theta = (2 * jnp.pi / n_step) * jnp.mod(state.step, n_step)
+        gamma = system.gamma0 * jnp.sin(theta)
+        pairs, per_pair, rebuilt = maybe_rebuild(state.pairs, state.s, system, gamma, lp,
+                                                 per_pair)
+        force, sigma, contact = pair_pass(state.s, pairs, system.L, gamma, system.k)
+        v = E.fractional_velocity(force, system.L, gamma, system.zeta)
+        s = state.s + dt_eff * v
+        new = OverdampedState(s, pairs, state.step + 1)
+        return new, StepAux(sigma, contact, rebuilt), per_pair
+
+    return Stepper(init, step)
+
+
+def max_eigenvalue(s, pairs: P.PairList, L, k=1.0, iters: int = 200):
+    """Largest Hessian eigenvalue at γ = 0 by power iteration on Hessian–vector
+    products of the real-coordinate energy, one sample ``(N, 2)``; used to refuse
+    time steps beyond the Euler stability limit ``Δt < 2ζ/λ_max``."""
+    def grad_r(r):
+        return jax.grad(lambda x: E.energy(x / L, pairs, L, 0.0, k))(r)
+
+    r0 = s * L
+
+    def hvp(v):
+        return jax.jvp(grad_r, (r0,), (v,))[1]
+
+    v = jax.random.normal(jax.random.PRNGKey(0), r0.shape, r0.dtype)
+    v = v - jnp.mean(v, axis=0)
+
+    def body(_, v):
+        w = hvp(v)
+        return w / jnp.linalg.norm(w)
+
+    v = jax.lax.fori_loop(0, iters, body, v / jnp.linalg.norm(v))
+    return jnp.vdot(v, hvp(v))

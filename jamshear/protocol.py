@@ -1,0 +1,70 @@
+"""Oscillatory strain schedule and step counts (SPEC §4).
+
+``γ(θ) = γ0 sin θ``, ``θ = ω t``. One cycle is ``2π/(ω Δt)`` steps, which is not an
+integer, so a cycle uses ``n_step = ceil(2π/(ω Δt))`` steps of ``Δt_eff = 2π/(ω n_step)``
+(≤ the requested Δt). The phase of step ``n`` is computed from the integer step count,
+``θ_n = 2π (n mod n_step)/n_step``, so cycles are exactly periodic however long the run.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import jax.numpy as jnp
+
+from jamshear.checks import ParameterError, check_range
+from jamshear.space import MAX_ABS_STRAIN
+
+
+class Oscillation(NamedTuple):
+    """Strain schedule shared by a batch (ω and Δt are common; γ0 is per sample)."""
+
+    omega: float  # angular frequency [1/τ0]
+    dt: float  # requested time step [τ0]
+    steps_per_cycle: int  # n_step = ceil(2π/(ω dt))
+    dt_eff: float  # 2π/(ω n_step) [τ0]
+    cycles: int  # n_c
+
+
+def steps_per_cycle(omega: float, dt: float) -> int:
+    """``ceil(2π/(ω Δt))``."""
+    return int(math.ceil(2.0 * math.pi / (omega * dt) - 1e-9))
+
+
+def oscillation(omega: float, dt: float = 0.05, cycles: int = 20,
+                max_steps_per_cycle: int = 2**31 - 1) -> Oscillation:
+    """Validated schedule; raises :class:`~jamshear.checks.ParameterError`."""
+    omega = check_range("omega", omega, 0.0, None, lo_open=True)
+    dt = check_range("dt", dt, 0.0, None, lo_open=True)
+    cycles = check_range("cycles", cycles, 1, None, integer=True)
+    n = steps_per_cycle(omega, dt)
+    if n > max_steps_per_cycle:
+        raise ParameterError(
+            f"omega={omega:g} with dt={dt:g} needs {n} steps per cycle, more than "
+            f"{max_steps_per_cycle}; raise omega or dt"
+        )
+    if n < 8:
+        raise ParameterError(
+            f"omega={omega:g} with dt={dt:g} gives only {n} steps per cycle (need ≥ 8): "
+            "lower omega or dt"
+        )
+    return Oscillation(omega, dt, n, 2.0 * math.pi / (omega * n), cycles)
+
+
+def check_gamma0(gamma0) -> None:
+    for g in jnp.atleast_1d(jnp.asarray(gamma0, float)).tolist():
+        check_range(
+            "gamma0", g, 0.0, MAX_ABS_STRAIN,
+            hint="a tilted box equals Lees–Edwards only while |γ| ≤ 1/2",
+        )
+
+
+def phase(step, n_step: int):
+    """``θ_n = 2π (n mod n_step)/n_step`` from the integer step count."""
+    return (2.0 * jnp.pi / n_step) * jnp.mod(step, n_step)
+
+
+def strain(step, n_step: int, gamma0):
+    """``γ_n = γ0 sin θ_n``, shape of ``gamma0``."""
+    return jnp.asarray(gamma0) * jnp.sin(phase(step, n_step))

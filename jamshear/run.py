@@ -1,0 +1,458 @@
+"""The batched, chunked oscillatory-shear runner (engine issue; SPEC §2, §4–7).
+
+A batch of S samples (per-sample L, γ0 and diameters; common ω, Δt) advances as one
+flattened system in jitted chunks of many steps (``lax.fori_loop``). Python runs only
+between chunks: progress, status flags (NaN/inf, pair-list overflow), cycle-end
+bookkeeping (moduli of the cycle, stroboscopic positions), trajectory samples in the
+last cycles, and checkpoints. Chunk boundaries are a fixed function of the schedule,
+so a resumed run performs exactly the same floating-point operations as an
+uninterrupted one (bit-identical results).
+"""
+
+from __future__ import annotations
+
+import signal
+import time
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jamshear import accumulate as A
+from jamshear import energy as E
+from jamshear import pairs as P
+from jamshear.analysis import fourier as F
+from jamshear.analysis import moduli as M
+from jamshear.analysis import states as ST
+from jamshear.checks import ParameterError, check_range, require_x64
+from jamshear.dynamics.overdamped import ListParams, System, max_eigenvalue, overdamped
+from jamshear.io import Packings, load_checkpoint, packing_hash, save_checkpoint
+from jamshear.protocol import Oscillation, check_gamma0, oscillation
+
+
+class RunConfig(NamedTuple):
+    """Parameters of a run (all validated by :func:`make_config`)."""
+
+    gamma0: tuple  # (S,) strain amplitude per sample
+    omega: float
+    dt: float
+    cycles: int
+    K: int = 5  # harmonics n = 1..K
+    record_cycles: int = 2  # last cycles sampled for plots
+    record_phases: int = 256  # samples per recorded cycle
+    m_max: int = 4  # longest period looked for in dr_m
+    d_c: float = 1e-4  # absorbing threshold [d0]
+    skin: float = 0.3  # pair-list skin [d0]
+    chunk_steps: int = 0  # steps per jitted chunk (0: automatic)
+    k: float = 1.0
+    zeta: float = 1.0
+    dynamics: str = "overdamped"
+
+
+def make_config(gamma0, omega, *, samples: int, dt=0.05, cycles=20, K=5, record_cycles=2,
+                record_phases=256, m_max=4, d_c=1e-4, skin=0.3, chunk_steps=0, k=1.0,
+                zeta=1.0, dynamics="overdamped") -> RunConfig:
+    """Validate run parameters; ``gamma0`` is a scalar or one value per sample."""
+    g = np.broadcast_to(np.asarray(gamma0, np.float64), (samples,))
+    check_gamma0(g)
+    osc = oscillation(omega, dt, cycles)
+    check_range("K", K, 1, 64, integer=True)
+    check_range("record_cycles", record_cycles, 0, osc.cycles, integer=True)
+    check_range("record_phases", record_phases, 2, osc.steps_per_cycle, integer=True)
+    check_range("m_max", m_max, 1, 64, integer=True)
+    check_range("d_c", d_c, 0.0, None, lo_open=True)
+    check_range("skin", skin, 0.0, 5.0, lo_open=True)
+    check_range("chunk_steps", chunk_steps, 0, None, integer=True)
+    check_range("k", k, 0.0, None, lo_open=True)
+    check_range("zeta", zeta, 0.0, None, lo_open=True)
+    if dynamics != "overdamped":
+        raise ParameterError(f"dynamics={dynamics!r} is not one of ['overdamped']")
+    return RunConfig(tuple(float(x) for x in g), float(omega), float(dt), int(cycles),
+                     int(K), int(record_cycles), int(record_phases), int(m_max),
+                     float(d_c), float(skin), int(chunk_steps), float(k), float(zeta),
+                     dynamics)
+
+
+class Interrupted(Exception):
+    """The run was stopped by SIGINT/SIGTERM after writing a checkpoint."""
+
+
+class RunFault(RuntimeError):
+    """The dynamics blew up (NaN/inf); the last good checkpoint is kept."""
+
+
+# ------------------------------------------------------------------ compiled pieces
+
+
+def _make_chunk(n_step: int, dt_eff: float, lp: ListParams, K: int, measure: bool):
+    stepper = overdamped(n_step, dt_eff, lp)
+
+    def chunk(state, acc, system: System, nsteps):
+        def body(_, carry):
+            state, acc = carry
+            theta = (2 * jnp.pi / n_step) * jnp.mod(state.step, n_step)
+            sin_k, cos_k = A.harmonic_weights(theta, K)
+            per_pair = (acc.prev_contact, acc.toggles) if measure else ()
+            s_before = state.s
+            state, aux, per_pair = stepper.step(state, system, per_pair)
+            if measure:
+                acc = acc._replace(prev_contact=per_pair[0], toggles=per_pair[1])
+            acc = A.update_stress(acc, aux.sigma, sin_k, cos_k)
+            if measure:
+                r_tilde = system.L[:, None, None] * s_before
+                acc = A.update_trajectory(acc, r_tilde, sin_k, cos_k, aux.contact)
+            return state, acc
+
+        state, acc = jax.lax.fori_loop(0, nsteps, body, (state, acc))
+        finite = jnp.all(jnp.isfinite(state.s))
+        return state, acc, finite, jnp.any(state.pairs.overflow)
+
+    return jax.jit(chunk)
+
+
+def _observe(state, system: System, n_step: int, k):
+    """σ and contacts at the current state (host bookkeeping, outside the loop)."""
+    theta = (2 * jnp.pi / n_step) * jnp.mod(state.step, n_step)
+    gamma = system.gamma0 * jnp.sin(theta)
+    sigma = E.shear_stress(state.s, state.pairs, system.L, gamma, k)
+    contact = E.contact_mask(state.s, state.pairs, system.L, gamma)
+    return sigma, contact
+
+
+_observe_jit = jax.jit(_observe, static_argnums=2)
+
+
+# ------------------------------------------------------------------ the runner
+
+
+def _boundaries(n_step: int, chunk: int, record: bool, phases: int) -> list[int]:
+    """Chunk end offsets within a cycle (deterministic: resume relies on it)."""
+    ends = set(range(chunk, n_step, chunk))
+    if record:
+        ends |= {int(round(m * n_step / phases)) for m in range(1, phases)}
+    ends.add(n_step)
+    return sorted(e for e in ends if 0 < e <= n_step)
+
+
+def _record_offsets(n_step: int, phases: int) -> np.ndarray:
+    return np.array([int(round(m * n_step / phases)) for m in range(phases)])
+
+
+class _Tracker:
+    """Host-side records that grow with cycles (never with steps)."""
+
+    def __init__(self, S, N, K, cycles, rec_cycles, phases):
+        self.G_cycle = np.full((S, cycles, K), np.nan)
+        self.Gpp_cycle = np.full((S, cycles, K), np.nan)
+        self.strobe = np.full((S, cycles + 1, N, 2), np.nan)
+        self.traj = np.full((S, rec_cycles * phases, N, 2), np.nan)
+        self.traj_sigma = np.full((S, rec_cycles * phases), np.nan)
+        self.traj_theta = np.full(rec_cycles * phases, np.nan)
+        self.contact_z = np.full((S, rec_cycles * phases), np.nan)
+
+    def arrays(self):
+        return dict(vars(self))
+
+    @classmethod
+    def from_arrays(cls, d):
+        t = cls.__new__(cls)
+        for k, v in d.items():
+            setattr(t, k, v)
+        return t
+
+
+def _auto_chunk(S: int, N: int) -> int:
+    return int(np.clip(2e7 / (S * N), 200, 200_000))
+
+
+def check_time_step(pk: Packings, dt: float, k: float, zeta: float, skin: float) -> float:
+    """Refuse Δt beyond the Euler stability limit ``2ζ/λ_max`` (with a 10 % margin for
+    contacts that form during the run). Returns the limit."""
+    s = pk.positions / pk.box_size[:, None, None]
+    r_list = float(np.max(pk.diameters)) + skin
+    cap = P.suggest_capacity(P.count_candidates(s, pk.box_size, 0.0, r_list))
+    lam = []
+    for b in range(pk.n_samples):
+        pl = P.build(s[b], pk.diameters[b], pk.box_size[b], 0.0, r_list, cap)
+        lam.append(float(max_eigenvalue(jnp.asarray(s[b]), pl, pk.box_size[b], k)))
+    lam_max = max(max(lam), 1e-12)
+    limit = 0.9 * 2.0 * zeta / lam_max
+    if dt >= limit:
+        raise ParameterError(
+            f"dt={dt:g} is outside (0, {limit:.4g}): beyond the Euler stability limit "
+            f"2ζ/λ_max with λ_max={lam_max:.4g} k (10% margin)"
+        )
+    return limit
+
+
+def run(packings: Packings, config: RunConfig, *, checkpoint: str | Path | None = None,
+        resume: bool = False, checkpoint_interval: float = 300.0, progress: bool = True,
+        check_dt: bool = True, meta: dict | None = None) -> dict[str, Any]:
+    """Run the oscillatory protocol on a batch of packings.
+
+    Args:
+      packings: S relaxed packings at γ = 0 (:class:`jamshear.io.Packings`).
+      config: :func:`make_config` result.
+      checkpoint: path of the checkpoint file (written atomically every
+        ``checkpoint_interval`` seconds, at the end, and on SIGINT/SIGTERM).
+      resume: continue from ``checkpoint`` (must match packings and config).
+    Returns:
+      dict of result arrays and attributes (see docs/file-format.md, "Run file").
+    """
+    require_x64()
+    S, N = packings.n_samples, packings.n_particles
+    if len(config.gamma0) != S:
+        raise ParameterError(f"gamma0 has {len(config.gamma0)} values for {S} samples")
+    osc: Oscillation = oscillation(config.omega, config.dt, config.cycles)
+    n_step, dt_eff, K = osc.steps_per_cycle, osc.dt_eff, config.K
+    if check_dt:
+        check_time_step(packings, config.dt, config.k, config.zeta, config.skin)
+    system = System(
+        jnp.asarray(packings.box_size), jnp.asarray(packings.diameters),
+        jnp.asarray(config.gamma0), jnp.full((S,), config.k), jnp.full((S,), config.zeta),
+    )
+    r_cut = float(np.max(packings.diameters))
+    s0 = jnp.asarray(packings.positions / packings.box_size[:, None, None])
+    cfg_dict = config._asdict()
+    phash = packing_hash(packings)
+    rec_phases = config.record_phases
+    rec_first = config.cycles - config.record_cycles
+    chunk = config.chunk_steps or _auto_chunk(S, N)
+
+    cap = P.suggest_capacity(P.count_candidates(s0, system.L, 0.0, r_cut + config.skin))
+    if resume:
+        if checkpoint is None or not Path(checkpoint).exists():
+            raise ParameterError(f"--resume given but no checkpoint at {checkpoint!s}")
+        arrays, cmeta = load_checkpoint(checkpoint)
+        if cmeta["packing_hash"] != phash:
+            raise ParameterError("resume: the checkpoint was made from a different packing file")
+        if cmeta["config"] != json_ready(cfg_dict):
+            diff = {k: (cmeta["config"].get(k), v) for k, v in json_ready(cfg_dict).items()
+                    if cmeta["config"].get(k) != v}
+            raise ParameterError(f"resume: parameters differ from the checkpoint: {diff}")
+        cap = int(cmeta["capacity"])
+        lp = ListParams(r_cut, config.skin, cap)
+        state, acc, tracker = _unpack(arrays)
+        cycle, offset = int(cmeta["cycle"]), int(cmeta["offset"])
+    else:
+        lp = ListParams(r_cut, config.skin, cap)
+        stepper = overdamped(n_step, dt_eff, lp)
+        state = stepper.init(s0, system)
+        acc = A.init(S, N, cap, K)
+        tracker = _Tracker(S, N, K, config.cycles, config.record_cycles, rec_phases)
+        tracker.strobe[:, 0] = np.asarray(system.L[:, None, None] * s0)
+        cycle, offset = 0, 0
+
+    chunks: dict[tuple, Any] = {}
+
+    def chunk_fn(measure):
+        key = (lp, measure)
+        if key not in chunks:
+            chunks[key] = _make_chunk(n_step, dt_eff, lp, K, measure)
+        return chunks[key]
+
+    stop = {"signal": None}
+
+    def handler(signum, _frame):
+        stop["signal"] = signum
+
+    old_handlers = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            old_handlers[sig] = signal.signal(sig, handler)
+        except ValueError:  # not the main thread
+            pass
+
+    def save(cycle_, offset_):
+        if checkpoint is None:
+            return
+        arrays = _pack(state, acc, tracker)
+        save_checkpoint(checkpoint, arrays, {
+            "packing_hash": phash, "config": json_ready(cfg_dict), "capacity": lp.capacity,
+            "cycle": cycle_, "offset": offset_, "time": time.time(),
+        })
+
+    total_steps = config.cycles * n_step
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=total_steps, initial=cycle * n_step + offset, unit="step",
+                   unit_scale=True, dynamic_ncols=True, desc="cycles 0/" + str(config.cycles))
+    last_save = time.time()
+    try:
+        while cycle < config.cycles:
+            measure = cycle == config.cycles - 1
+            record = cycle >= rec_first
+            rec_off = _record_offsets(n_step, rec_phases) if record else np.array([], int)
+            if offset == 0:
+                if measure:
+                    _, contact = _observe_jit(state, system, n_step, config.k)
+                    acc = A.start_measurement(acc, system.L[:, None, None] * state.s, contact)
+            if record and offset == 0:
+                _record(tracker, state, system, n_step, config, cycle - rec_first, 0)
+            for end in _boundaries(n_step, chunk, record, rec_phases):
+                if end <= offset:
+                    continue
+                before = (state, acc)
+                while True:
+                    state, acc, finite, overflow = chunk_fn(measure)(
+                        before[0], before[1], system, end - offset)
+                    if not bool(overflow):
+                        break
+                    # Re-allocate and redo the chunk: no pair is ever dropped.
+                    state0, acc0 = before
+                    counts = np.asarray(jax.device_get(state.pairs.count))
+                    lp = lp._replace(capacity=max(P.suggest_capacity(counts), lp.capacity + 256))
+                    state0, acc0 = _reallocate(state0, acc0, system, lp, n_step)
+                    before = (state0, acc0)
+                if not bool(finite):
+                    raise RunFault(
+                        f"non-finite positions in cycle {cycle + 1} before step "
+                        f"{cycle * n_step + end}: the dynamics blew up (try a smaller dt)"
+                        + ("; the last good checkpoint is kept" if checkpoint else "")
+                    )
+                offset = end
+                if bar is not None:
+                    bar.update(end - (bar.n - cycle * n_step))
+                if record and offset < n_step and offset in set(rec_off.tolist()):
+                    m = int(np.nonzero(rec_off == offset)[0][0])
+                    _record(tracker, state, system, n_step, config, cycle - rec_first, m)
+                if stop["signal"] is not None:
+                    save(cycle, offset)
+                    raise Interrupted(f"stopped by signal {stop['signal']} in cycle "
+                                      f"{cycle + 1}; resume with the same command and --resume")
+                if checkpoint is not None and time.time() - last_save > checkpoint_interval:
+                    save(cycle, offset)
+                    last_save = time.time()
+            # cycle end (γ = 0)
+            Gn, Gppn = M.harmonics_from_sums(acc.sum_sin, acc.sum_cos,
+                                             system.gamma0[:, None], n_step)
+            tracker.G_cycle[:, cycle] = np.asarray(Gn)
+            tracker.Gpp_cycle[:, cycle] = np.asarray(Gppn)
+            tracker.strobe[:, cycle + 1] = np.asarray(system.L[:, None, None] * state.s)
+            if measure:
+                # close the loop: the end state is the start of the next period
+                _, contact = _observe_jit(state, system, n_step, config.k)
+                acc = acc._replace(toggles=acc.toggles + (contact != acc.prev_contact),
+                                   prev_contact=contact)
+            else:
+                acc = A.reset_stress(acc)
+            cycle, offset = cycle + 1, 0
+            if bar is not None:
+                bar.set_description(f"cycles {cycle}/{config.cycles}")
+            if checkpoint is not None and (time.time() - last_save > checkpoint_interval
+                                           or cycle == config.cycles):
+                save(cycle, 0)
+                last_save = time.time()
+    finally:
+        if bar is not None:
+            bar.close()
+        for sig, h in old_handlers.items():
+            signal.signal(sig, h)
+
+    return _results(state, acc, tracker, system, config, osc, lp, packings, phash, meta)
+
+
+def _record(tracker, state, system, n_step, config, rec_cycle, m):
+    sigma, contact = _observe_jit(state, system, n_step, config.k)
+    j = rec_cycle * config.record_phases + m
+    tracker.traj[:, j] = np.asarray(system.L[:, None, None] * state.s)
+    tracker.traj_sigma[:, j] = np.asarray(sigma)
+    tracker.traj_theta[j] = 2 * np.pi * (int(state.step) % n_step) / n_step
+    z = E.contacts_per_particle(contact, state.pairs, state.s.shape[-2])
+    tracker.contact_z[:, j] = np.asarray(jnp.mean(z, axis=-1))
+
+
+def _reallocate(state, acc, system, lp: ListParams, n_step):
+    theta = (2 * jnp.pi / n_step) * jnp.mod(state.step, n_step)
+    gamma = system.gamma0 * jnp.sin(theta)
+    new = P.build(state.s, system.diameters, system.L, gamma, lp.r_cut + lp.skin, lp.capacity)
+    n = state.s.shape[-2]
+    acc = acc._replace(
+        prev_contact=P.carry_over(state.pairs, new, acc.prev_contact, n, fill=False),
+        toggles=P.carry_over(state.pairs, new, acc.toggles, n, fill=0),
+    )
+    return state._replace(pairs=new), acc
+
+
+def json_ready(d):
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, tuple):
+            v = list(v)
+        out[k] = v
+    return out
+
+
+def _pack(state, acc, tracker) -> dict[str, np.ndarray]:
+    arrays = {"state/s": state.s, "state/step": state.step}
+    for f, v in state.pairs._asdict().items():
+        arrays[f"pairs/{f}"] = v
+    for f, v in acc._asdict().items():
+        arrays[f"acc/{f}"] = v
+    for f, v in tracker.arrays().items():
+        arrays[f"tracker/{f}"] = v
+    return {k: np.asarray(jax.device_get(v)) for k, v in arrays.items()}
+
+
+def _unpack(arrays):
+    from jamshear.dynamics.overdamped import OverdampedState
+
+    pairs = P.PairList(**{f: jnp.asarray(arrays[f"pairs/{f}"]) for f in P.PairList._fields})
+    state = OverdampedState(jnp.asarray(arrays["state/s"]), pairs,
+                            jnp.asarray(arrays["state/step"]))
+    acc = A.Accumulators(**{f: jnp.asarray(arrays[f"acc/{f}"])
+                            for f in A.Accumulators._fields})
+    tracker = _Tracker.from_arrays({k.split("/", 1)[1]: v for k, v in arrays.items()
+                                    if k.startswith("tracker/")})
+    return state, acc, tracker
+
+
+def _results(state, acc, tracker, system, config, osc, lp, packings, phash, meta):
+    n_step, K = osc.steps_per_cycle, config.K
+    Gn = tracker.G_cycle[:, -1]
+    Gppn = tracker.Gpp_cycle[:, -1]
+    R, a, b = F.coefficients_from_sums(acc.sum_r, acc.sum_r_sin, acc.sum_r_cos, n_step)
+    R = np.asarray(R + acc.r_start)
+    L = np.asarray(system.L)
+    dr_m = np.asarray(ST.displacements(jnp.asarray(tracker.strobe), config.m_max))
+    dr, period, absorbing = ST.state(dr_m[:, -1], config.d_c)
+    final = np.mod(np.asarray(system.L[:, None, None] * state.s), L[:, None, None])
+    from jamshear.analysis import contacts as C
+
+    data = {
+        "G_storage": Gn[:, 0], "G_loss": Gppn[:, 0],
+        "G_storage_n": Gn, "G_loss_n": Gppn,
+        "G_storage_cycle": tracker.G_cycle[:, :, 0], "G_loss_cycle": tracker.Gpp_cycle[:, :, 0],
+        "G_storage_n_cycle": tracker.G_cycle, "G_loss_n_cycle": tracker.Gpp_cycle,
+        "strobe_positions": tracker.strobe,
+        "dr_m": dr_m, "dr": np.asarray(ST.dr_series(jnp.asarray(dr_m))),
+        "period": np.asarray(period), "absorbing": np.asarray(absorbing),
+        "fourier/R": np.mod(R, L[:, None, None]), "fourier/a": np.asarray(a),
+        "fourier/b": np.asarray(b),
+        "N_cc": np.asarray(C.n_cc(acc.toggles)),
+        "contact_toggles": np.asarray(acc.toggles),
+        "pair_i": np.asarray(state.pairs.i), "pair_j": np.asarray(state.pairs.j),
+        "final_positions": final,
+        "trajectory/positions": tracker.traj, "trajectory/sigma": tracker.traj_sigma,
+        "trajectory/theta": tracker.traj_theta, "trajectory/z_mean": tracker.contact_z,
+        "diameters": packings.diameters, "box_size": packings.box_size,
+        "phi": packings.phi, "gamma0": np.asarray(config.gamma0),
+    }
+    g0 = np.asarray(config.gamma0)
+    attrs = {
+        "omega": config.omega, "dt": config.dt, "dt_eff": osc.dt_eff,
+        "steps_per_cycle": n_step, "cycles": config.cycles, "K": K,
+        "dynamics": config.dynamics, "scheme": "euler-fractional (SPEC §2)",
+        "k": config.k, "zeta": config.zeta, "d_c": config.d_c, "m_max": config.m_max,
+        "skin": config.skin, "pair_capacity": lp.capacity, "record_cycles": config.record_cycles,
+        "record_phases": config.record_phases, "packing_hash": phash,
+        "N": packings.n_particles, "samples": packings.n_samples,
+    }
+    if np.all(g0 == g0[0]):
+        attrs["gamma0"] = float(g0[0])
+    attrs.update(meta or {})
+    return {"data": data, "attrs": attrs}
