@@ -329,7 +329,7 @@ def run(packings: Packings, config: RunConfig, *, checkpoint: str | Path | None 
                     last_save = time.time()
             # cycle end (γ = 0)
             Gn, Gppn = M.harmonics_from_sums(acc.sum_sin, acc.sum_cos,
-                                             system.gamma0[:, None], n_step)
+                                             system.gamma0, n_step)
             tracker.G_cycle[:, cycle] = np.asarray(Gn)
             tracker.Gpp_cycle[:, cycle] = np.asarray(Gppn)
             tracker.strobe[:, cycle + 1] = np.asarray(system.L[:, None, None] * state.s)
@@ -419,7 +419,7 @@ def _results(state, acc, tracker, system, config, osc, lp, packings, phash, meta
     R = np.asarray(R + acc.r_start)
     L = np.asarray(system.L)
     dr_m = np.asarray(ST.displacements(jnp.asarray(tracker.strobe), config.m_max))
-    dr, period, absorbing = ST.state(dr_m[:, -1], config.d_c)
+    dr, period, absorbing = ST.state(dr_m, config.d_c)
     final = np.mod(np.asarray(system.L[:, None, None] * state.s), L[:, None, None])
     from jamshear.analysis import contacts as C
 
@@ -456,3 +456,20 @@ def _results(state, acc, tracker, system, config, osc, lp, packings, phash, meta
         attrs["gamma0"] = float(g0[0])
     attrs.update(meta or {})
     return {"data": data, "attrs": attrs}
+
+
+RUN_UNITS = {
+    "G_storage": "k", "G_loss": "k", "G_storage_n": "k", "G_loss_n": "k",
+    "G_storage_cycle": "k", "G_loss_cycle": "k", "G_storage_n_cycle": "k",
+    "G_loss_n_cycle": "k", "strobe_positions": "d0", "dr_m": "d0", "dr": "d0",
+    "fourier/R": "d0", "fourier/a": "d0", "fourier/b": "d0", "final_positions": "d0",
+    "trajectory/positions": "d0", "trajectory/sigma": "k", "trajectory/theta": "rad",
+    "diameters": "d0", "box_size": "d0",
+}
+
+
+def write_run(path, result: dict[str, Any]) -> None:
+    """Write a :func:`run` result atomically as a ``kind="run"`` HDF5 file."""
+    from jamshear.io import write_h5
+
+    write_h5(path, result["data"], result["attrs"], kind="run", units=RUN_UNITS)
