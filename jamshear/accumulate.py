@@ -24,6 +24,7 @@ Array = jnp.ndarray
 class Accumulators(NamedTuple):
     sum_sin: Array  # (B, K) Σ σ sin kθ over the current cycle [k]
     sum_cos: Array  # (B, K) Σ σ cos kθ [k]
+    sum_diag: Array  # (B, 3) Σ over the cycle of StepAux.diag [k d0²]
     r_start: Array  # (B, N, 2) r̃ at the start of the measured cycle [d0]
     sum_r: Array  # (B, N, 2) Σ (r̃ − r̃_start) [d0]
     sum_r_sin: Array  # (B, K, N, 2) Σ (r̃ − r̃_start) sin kθ [d0]
@@ -35,7 +36,8 @@ class Accumulators(NamedTuple):
 def init(batch: int, n: int, capacity: int, K: int, dtype=jnp.float64) -> Accumulators:
     z = jnp.zeros
     return Accumulators(
-        z((batch, K), dtype), z((batch, K), dtype), z((batch, n, 2), dtype),
+        z((batch, K), dtype), z((batch, K), dtype), z((batch, 3), dtype),
+        z((batch, n, 2), dtype),
         z((batch, n, 2), dtype), z((batch, K, n, 2), dtype), z((batch, K, n, 2), dtype),
         z((batch, capacity), bool), z((batch, capacity), jnp.int32),
     )
@@ -47,11 +49,12 @@ def harmonic_weights(theta, K: int):
     return jnp.sin(kt), jnp.cos(kt)
 
 
-def update_stress(acc: Accumulators, sigma, sin_k, cos_k) -> Accumulators:
-    """Add one phase of ``σ (B,)`` to the harmonic sums."""
+def update_stress(acc: Accumulators, sigma, sin_k, cos_k, diag) -> Accumulators:
+    """Add one phase of ``σ (B,)`` to the harmonic sums and the step's energy flow."""
     return acc._replace(
         sum_sin=acc.sum_sin + sigma[:, None] * sin_k,
         sum_cos=acc.sum_cos + sigma[:, None] * cos_k,
+        sum_diag=acc.sum_diag + diag,
     )
 
 
@@ -70,7 +73,8 @@ def update_trajectory(acc: Accumulators, r_tilde, sin_k, cos_k, contact) -> Accu
 
 def reset_stress(acc: Accumulators) -> Accumulators:
     return acc._replace(sum_sin=jnp.zeros_like(acc.sum_sin),
-                        sum_cos=jnp.zeros_like(acc.sum_cos))
+                        sum_cos=jnp.zeros_like(acc.sum_cos),
+                        sum_diag=jnp.zeros_like(acc.sum_diag))
 
 
 def start_measurement(acc: Accumulators, r_tilde, contact) -> Accumulators:

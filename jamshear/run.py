@@ -27,7 +27,7 @@ from jamshear.analysis import fourier as F
 from jamshear.analysis import moduli as M
 from jamshear.analysis import states as ST
 from jamshear.checks import ParameterError, check_range, require_x64
-from jamshear.dynamics.overdamped import ListParams, System, max_eigenvalue, overdamped
+from jamshear.dynamics.overdamped import ListParams, System, max_eigenvalue
 from jamshear.io import Packings, load_checkpoint, packing_hash, save_checkpoint
 from jamshear.protocol import Oscillation, check_gamma0, oscillation
 
@@ -67,12 +67,26 @@ def make_config(gamma0, omega, *, samples: int, dt=0.05, cycles=20, K=5, record_
     check_range("chunk_steps", chunk_steps, 0, None, integer=True)
     check_range("k", k, 0.0, None, lo_open=True)
     check_range("zeta", zeta, 0.0, None, lo_open=True)
-    if dynamics != "overdamped":
-        raise ParameterError(f"dynamics={dynamics!r} is not one of ['overdamped']")
+    if dynamics not in DYNAMICS:
+        raise ParameterError(f"dynamics={dynamics!r} is not one of {sorted(DYNAMICS)}")
     return RunConfig(tuple(float(x) for x in g), float(omega), float(dt), int(cycles),
                      int(K), int(record_cycles), int(record_phases), int(m_max),
                      float(d_c), float(skin), int(chunk_steps), float(k), float(zeta),
                      dynamics)
+
+
+# name -> "module:factory"; a factory(n_step, dt_eff, ListParams, config) returns a
+# Stepper whose state has fields s, pairs, step (and any others it needs).
+DYNAMICS = {
+    "overdamped": "jamshear.dynamics.overdamped:from_config",
+}
+
+
+def stepper_factory(name: str):
+    import importlib
+
+    mod, fn = DYNAMICS[name].split(":")
+    return getattr(importlib.import_module(mod), fn)
 
 
 class Interrupted(Exception):
@@ -86,8 +100,10 @@ class RunFault(RuntimeError):
 # ------------------------------------------------------------------ compiled pieces
 
 
-def _make_chunk(n_step: int, dt_eff: float, lp: ListParams, K: int, measure: bool):
-    stepper = overdamped(n_step, dt_eff, lp)
+def _make_chunk(n_step: int, dt_eff: float, lp: ListParams, config: RunConfig,
+                measure: bool):
+    stepper = stepper_factory(config.dynamics)(n_step, dt_eff, lp, config)
+    K = config.K
 
     def chunk(state, acc, system: System, nsteps):
         def body(_, carry):
@@ -99,7 +115,7 @@ def _make_chunk(n_step: int, dt_eff: float, lp: ListParams, K: int, measure: boo
             state, aux, per_pair = stepper.step(state, system, per_pair)
             if measure:
                 acc = acc._replace(prev_contact=per_pair[0], toggles=per_pair[1])
-            acc = A.update_stress(acc, aux.sigma, sin_k, cos_k)
+            acc = A.update_stress(acc, aux.sigma, sin_k, cos_k, aux.diag)
             if measure:
                 r_tilde = system.L[:, None, None] * s_before
                 acc = A.update_trajectory(acc, r_tilde, sin_k, cos_k, aux.contact)
@@ -122,6 +138,12 @@ def _observe(state, system: System, n_step: int, k):
 
 
 _observe_jit = jax.jit(_observe, static_argnums=2)
+
+
+@jax.jit
+def _energy_jit(state, system: System):
+    """Potential energy at a cycle end (γ = 0)."""
+    return E.energy(state.s, state.pairs, system.L, jnp.zeros_like(system.L), system.k)
 
 
 # ------------------------------------------------------------------ the runner
@@ -151,6 +173,8 @@ class _Tracker:
         self.traj_sigma = np.full((S, rec_cycles * phases), np.nan)
         self.traj_theta = np.full(rec_cycles * phases, np.nan)
         self.contact_z = np.full((S, rec_cycles * phases), np.nan)
+        self.energy_flow = np.full((S, cycles, 3), np.nan)
+        self.potential = np.full((S, cycles + 1), np.nan)
 
     def arrays(self):
         return dict(vars(self))
@@ -222,6 +246,7 @@ def run(packings: Packings, config: RunConfig, *, checkpoint: str | Path | None 
     chunk = config.chunk_steps or _auto_chunk(S, N)
 
     cap = P.suggest_capacity(P.count_candidates(s0, system.L, 0.0, r_cut + config.skin))
+    factory = stepper_factory(config.dynamics)
     if resume:
         if checkpoint is None or not Path(checkpoint).exists():
             raise ParameterError(f"--resume given but no checkpoint at {checkpoint!s}")
@@ -232,17 +257,18 @@ def run(packings: Packings, config: RunConfig, *, checkpoint: str | Path | None 
             diff = {k: (cmeta["config"].get(k), v) for k, v in json_ready(cfg_dict).items()
                     if cmeta["config"].get(k) != v}
             raise ParameterError(f"resume: parameters differ from the checkpoint: {diff}")
-        cap = int(cmeta["capacity"])
-        lp = ListParams(r_cut, config.skin, cap)
-        state, acc, tracker = _unpack(arrays)
+        lp = ListParams(r_cut, config.skin, int(cmeta["capacity"]))
+        state_cls = type(jax.eval_shape(
+            lambda: factory(n_step, dt_eff, lp, config).init(s0, system)))
+        state, acc, tracker = _unpack(arrays, state_cls)
         cycle, offset = int(cmeta["cycle"]), int(cmeta["offset"])
     else:
         lp = ListParams(r_cut, config.skin, cap)
-        stepper = overdamped(n_step, dt_eff, lp)
-        state = stepper.init(s0, system)
+        state = factory(n_step, dt_eff, lp, config).init(s0, system)
         acc = A.init(S, N, cap, K)
         tracker = _Tracker(S, N, K, config.cycles, config.record_cycles, rec_phases)
         tracker.strobe[:, 0] = np.asarray(system.L[:, None, None] * s0)
+        tracker.potential[:, 0] = np.asarray(_energy_jit(state, system))
         cycle, offset = 0, 0
 
     chunks: dict[tuple, Any] = {}
@@ -250,7 +276,7 @@ def run(packings: Packings, config: RunConfig, *, checkpoint: str | Path | None 
     def chunk_fn(measure):
         key = (lp, measure)
         if key not in chunks:
-            chunks[key] = _make_chunk(n_step, dt_eff, lp, K, measure)
+            chunks[key] = _make_chunk(n_step, dt_eff, lp, config, measure)
         return chunks[key]
 
     stop = {"signal": None}
@@ -333,6 +359,8 @@ def run(packings: Packings, config: RunConfig, *, checkpoint: str | Path | None 
             tracker.G_cycle[:, cycle] = np.asarray(Gn)
             tracker.Gpp_cycle[:, cycle] = np.asarray(Gppn)
             tracker.strobe[:, cycle + 1] = np.asarray(system.L[:, None, None] * state.s)
+            tracker.energy_flow[:, cycle] = np.asarray(acc.sum_diag)
+            tracker.potential[:, cycle + 1] = np.asarray(_energy_jit(state, system))
             if measure:
                 # close the loop: the end state is the start of the next period
                 _, contact = _observe_jit(state, system, n_step, config.k)
@@ -388,7 +416,7 @@ def json_ready(d):
 
 
 def _pack(state, acc, tracker) -> dict[str, np.ndarray]:
-    arrays = {"state/s": state.s, "state/step": state.step}
+    arrays = {f"state/{f}": v for f, v in state._asdict().items() if f != "pairs"}
     for f, v in state.pairs._asdict().items():
         arrays[f"pairs/{f}"] = v
     for f, v in acc._asdict().items():
@@ -398,12 +426,10 @@ def _pack(state, acc, tracker) -> dict[str, np.ndarray]:
     return {k: np.asarray(jax.device_get(v)) for k, v in arrays.items()}
 
 
-def _unpack(arrays):
-    from jamshear.dynamics.overdamped import OverdampedState
-
+def _unpack(arrays, state_cls):
     pairs = P.PairList(**{f: jnp.asarray(arrays[f"pairs/{f}"]) for f in P.PairList._fields})
-    state = OverdampedState(jnp.asarray(arrays["state/s"]), pairs,
-                            jnp.asarray(arrays["state/step"]))
+    state = state_cls(**{f: pairs if f == "pairs" else jnp.asarray(arrays[f"state/{f}"])
+                         for f in state_cls._fields})
     acc = A.Accumulators(**{f: jnp.asarray(arrays[f"acc/{f}"])
                             for f in A.Accumulators._fields})
     tracker = _Tracker.from_arrays({k.split("/", 1)[1]: v for k, v in arrays.items()
@@ -439,6 +465,10 @@ def _results(state, acc, tracker, system, config, osc, lp, packings, phash, meta
         "final_positions": final,
         "trajectory/positions": tracker.traj, "trajectory/sigma": tracker.traj_sigma,
         "trajectory/theta": tracker.traj_theta, "trajectory/z_mean": tracker.contact_z,
+        "energy/work": tracker.energy_flow[..., 0],
+        "energy/dissipated": tracker.energy_flow[..., 1],
+        "energy/kinetic_sum": tracker.energy_flow[..., 2],
+        "energy/potential": tracker.potential,
         "diameters": packings.diameters, "box_size": packings.box_size,
         "phi": packings.phi, "gamma0": np.asarray(config.gamma0),
     }

@@ -11,6 +11,7 @@ from jamshear.analysis.fourier import (
     magnitudes,
     reconstruct,
 )
+from jamshear.analysis.laos import Chebyshev, Lissajous, chebyshev, lissajous, measures
 from jamshear.analysis.moduli import (
     ensemble_mean,
     harmonics,
@@ -31,6 +32,7 @@ from jamshear.analysis.theory import (
 )
 
 __all__ = [
+    "Chebyshev", "Lissajous", "chebyshev", "lissajous", "measures",
     "D_C", "TheoryModuli", "centre_pairs", "coefficients", "coefficients_from_sums",
     "displacements", "dr_series", "ensemble_mean", "harmonics", "harmonics_from_sums",
     "higher_harmonic_ratio", "magnitudes", "n_cc", "pair_contributions", "phase_grid",

@@ -54,6 +54,8 @@ class StepAux(NamedTuple):
     sigma: Array  # (B,) shear stress σ(θ_n), Eq. 6 [k]
     contact: Array  # (B, P) bool, pairs in contact at t_n
     rebuilt: Array  # () bool, the pair list was rebuilt at this step
+    diag: Array  # (B, 3) energy flow of the step: (work by the strain σL²Δγ,
+    #              dissipated energy, kinetic energy at t_n) [k d0²]
 
 
 class Stepper(NamedTuple):
@@ -122,9 +124,20 @@ def overdamped(n_step: int, dt_eff: float, lp: ListParams) -> Stepper:
         v = E.fractional_velocity(force, system.L, gamma, system.zeta)
         s = state.s + dt_eff * v
         new = OverdampedState(s, pairs, state.step + 1)
-        return new, StepAux(sigma, contact, rebuilt), per_pair
+        theta_next = (2 * jnp.pi / n_step) * jnp.mod(state.step + 1, n_step)
+        work = sigma * system.L**2 * system.gamma0 * (jnp.sin(theta_next) - jnp.sin(theta))
+        # ζ |ṙ_na|² Δt with the non-affine velocity ṙ_na = B ds/dt = F/ζ
+        dissipated = dt_eff * jnp.sum(force * force, axis=(-1, -2)) / system.zeta
+        diag = jnp.stack([work, dissipated, jnp.zeros_like(work)], axis=-1)
+        return new, StepAux(sigma, contact, rebuilt, diag), per_pair
 
     return Stepper(init, step)
+
+
+def from_config(n_step: int, dt_eff: float, lp: ListParams, config) -> Stepper:
+    """Factory used by :func:`jamshear.run.run` (``config`` is a ``RunConfig``)."""
+    del config  # ζ and k travel per sample in System
+    return overdamped(n_step, dt_eff, lp)
 
 
 def max_eigenvalue(s, pairs: P.PairList, L, k=1.0, iters: int = 200):
