@@ -75,3 +75,15 @@ def test_n_cc_and_toggle_counting():
     np.testing.assert_array_equal(t, [0, 2, 4, 1])
     assert int(contacts.n_cc(t)) == 3
     np.testing.assert_array_equal(contacts.n_cc(jnp.stack([t, t * 0])), [3, 0])
+
+
+def test_z_of_theta_reference_packing(reference_packing):
+    from jamshear import pairs
+
+    p = reference_packing
+    s = jnp.asarray(p["positions"] / p["L"])
+    pl = pairs.build(s, p["diameters"], p["L"], 0.0, 1.3, 2048)
+    z = contacts.z_of_theta(jnp.stack([s, s]), pl, p["L"], jnp.array([0.0, 0.0]))
+    np.testing.assert_allclose(z, p["ref"]["static"]["z_without_rattlers"], rtol=1e-12)
+    z_all = contacts.z_of_theta(s[None], pl, p["L"], jnp.zeros(1), remove_rattlers=False)
+    np.testing.assert_allclose(z_all, 2 * p["ref"]["static"]["n_contacts"] / 256, rtol=1e-12)
