@@ -15,6 +15,7 @@ import sys
 COMMANDS = (
     "prepare",
     "run",
+    "linear",
     "analyze",
 )
 

@@ -7,9 +7,10 @@ Quantities (one sample, lab frame, pairs counted once):
 * ``G_aff = (1/L²) ∂²U/∂γ²`` at fixed fractional positions (the Born term),
 
 all by autodiff of :func:`jamshear.energy.energy` through ``r = B(γ) s`` explicitly:
-``U(r, δγ) = energy(to_fractional(r, L, γ), pairs, L, γ + δγ, k)``, i.e. positions
-``B(γ+δγ) B(γ)⁻¹ r`` — the affine image of ``r``. (SPEC §12: ∂/∂s is not ∂/∂r; the
-tests check ``H`` and ``Ξ`` against finite differences of the hand-written forces.)
+``∂U/∂r = grad_r energy(to_fractional(r, L, γ), pairs, L, γ, k)``, differentiated once
+more in ``r`` (H) and along the affine shear ``r = B(γ + δγ) s`` at fixed ``s`` (Ξ).
+(SPEC §12: ∂/∂s is not ∂/∂r; the tests check ``H`` and ``Ξ`` at γ ≠ 0 against finite
+differences of the hand-written forces.)
 
 Overdamped dynamics linearised about equilibrium, ``ζ du/dt = −H u − Ξ γ(t)`` with ``u``
 the non-affine displacement and ``δσ = (1/L²)(L² G_aff γ + Ξ·u)``, give for
@@ -44,12 +45,13 @@ From rest. Started at ``u = 0``, ``γ = 0`` at ``t = 0``, each mode adds the tra
 with ``w_k`` the mode's term of G''. This is the exact continuous-time response the
 dynamics must reproduce at γ0 → 0 (``linear_response_cycle3_from_rest`` of the reference).
 
-Cost (2 CPU cores, float64, measured on random φ = 0.87 configurations): the Hessian
-by 2N chunked Hessian-vector products is O(N P); ``eigh`` of the 2M−2 matrix is
-O(N³) and dominates. N = 256: 0.1 s Hessian + 0.1 s eigh (after compilation);
-N = 1000: 0.4 s + 3.5 s; N = 4000 extrapolates to ~4 min and 0.5 GB per dense matrix (a
-few copies live at once) — practical but slow; beyond N ≈ 5000 use sparse iterative
-solvers (not implemented). See docs/linear-response.md.
+Cost (measured on 2 CPU cores shared with other jobs, load 5–8, float64, after compilation; random φ = 0.87
+configurations with all particles kept). Hessian by 2N chunked Hessian-vector products,
+O(N (N + P)); ``eigh`` of the (2N−2)² matrix, O(N³), dominates:
+N = 256: 0.03 s + 0.1–1 s (load-dependent); N = 1000: 0.8 s + 2 s; N = 2000: 7 s + 19 s. N = 4000 extrapolates
+to ~30 s + ~2.5 min with 0.5 GB per dense matrix (~2.5 GB peak): still practical for a
+handful of samples; beyond N ≈ 5000 a sparse Hessian with iterative solves is needed
+(not implemented). Compilation adds ~1–4 s per new (N, M, P). See docs/linear-response.md.
 """
 
 from __future__ import annotations
@@ -106,35 +108,41 @@ def masked_pairs(pairs: P.PairList, diameters, rattler) -> P.PairList:
     return pairs._replace(dij=dij, mask=mask)
 
 
-def strain_energy(r, dgamma, pairs: P.PairList, L, gamma=0.0, k=1.0):
-    """``U`` at real positions ``r (N, 2)`` after an extra affine shear ``δγ`` of the box
-    ``B(γ)``: ``energy(B(γ)⁻¹ r, …, γ + δγ)``. Scalar [k d0²]."""
-    return E.energy(to_fractional(r, L, gamma), pairs, L, gamma + dgamma, k)
+def lab_gradient(r, pairs: P.PairList, L, gamma=0.0, k=1.0):
+    """``∂U/∂r`` (N, 2) at real positions ``r (N, 2)`` in the box ``B(γ)``: autodiff of
+    ``energy(to_fractional(r, L, γ), …, γ)`` with respect to ``r`` [k d0]."""
+    return jax.grad(lambda x: E.energy(to_fractional(x, L, gamma), pairs, L, gamma, k))(r)
 
 
 def hessian_terms(r, pairs: P.PairList, L, gamma=0.0, k=1.0, chunk: int = HVP_CHUNK):
-    """``(H (2N, 2N), Ξ (2N,), ∂²U/∂γ² ())`` at real positions ``r (N, 2)``.
+    """``(H (2N, 2N), Ξ (2N,), ∂²U/∂γ² ())`` at real positions ``r (N, 2)``, strain γ.
 
-    ``H`` is built column by column from Hessian-vector products (forward over reverse),
-    ``chunk`` columns at a time so memory stays O(chunk · P + N²).
+    ``H = ∂(∂U/∂r)/∂r`` at fixed γ; ``Ξ = ∂(∂U/∂r)/∂γ`` along the affine shear
+    ``r = B(γ) s`` at fixed ``s`` (= −∂F/∂γ, what the overdamped dynamics feels);
+    ``∂²U/∂γ²`` at fixed ``s``. (The stress-side mixed derivative ``∂(L²σ)/∂r`` differs
+    from this Ξ by a term ∝ the forces: the two agree at mechanical equilibrium, where
+    the linear-response formulae hold.) ``H`` is built from Hessian-vector products,
+    ``chunk`` columns at a time, so memory stays O(chunk · P + N²).
     """
     n2 = r.size
-    dU = jax.grad(strain_energy, argnums=(0, 1))
-
-    def grad_r(x, dg):
-        return dU(x.reshape(r.shape), dg, pairs, L, gamma, k)[0].reshape(-1)
-
     x0 = r.reshape(-1)
+    s = to_fractional(r, L, gamma)
     zero = jnp.zeros((), r.dtype)
+
+    def grad_flat(x, dg):
+        from jamshear.space import to_real
+
+        rr = to_real(s, L, gamma + dg) + (x - x0).reshape(r.shape)
+        return lab_gradient(rr, pairs, L, gamma + dg, k).reshape(-1)
 
     def column(i):
         e = jnp.zeros(n2, r.dtype).at[i].set(1.0)
-        return jax.jvp(lambda x: grad_r(x, zero), (x0,), (e,))[1]
+        return jax.jvp(lambda x: grad_flat(x, zero), (x0,), (e,))[1]
 
     H = jax.lax.map(column, jnp.arange(n2), batch_size=min(chunk, n2))
     H = 0.5 * (H + H.T)
-    _, Xi = jax.jvp(lambda dg: grad_r(x0, dg), (zero,), (jnp.ones((), r.dtype),))
-    d2g = jax.grad(jax.grad(strain_energy, argnums=1), argnums=1)(r, zero, pairs, L, gamma, k)
+    _, Xi = jax.jvp(lambda dg: grad_flat(x0, dg), (zero,), (jnp.ones((), r.dtype),))
+    d2g = jax.grad(jax.grad(lambda dg: E.energy(s, pairs, L, gamma + dg, k)))(zero)
     return H, Xi, d2g
 
 
@@ -314,3 +322,21 @@ def summary(lr: LinearResponse, omega, zeta=1.0, cycle: int = 3) -> dict:
         "n_extra_zero_modes": lr.n_extra_zero_modes, "max_force": lr.max_force,
         "translation_residual": lr.translation_residual, "zeta": zeta,
     }
+
+
+def packings_summary(packings, omega, k=1.0, zeta=1.0, cycle: int = 3, samples=None) -> list:
+    """:func:`summary` of every selected sample of a :class:`jamshear.io.Packings`
+    (a Python loop: samples differ in pair count and rattlers, hence in shapes)."""
+    idx = list(range(packings.n_samples)) if samples is None else list(samples)
+    for i in idx:
+        if not 0 <= i < packings.n_samples:
+            raise ParameterError(f"sample index {i} is outside [0, {packings.n_samples - 1}]")
+    rows = []
+    for i in idx:
+        lr = linear_response(packings.positions[i], packings.diameters[i],
+                             packings.box_size[i], k=k)
+        row = {"sample": int(i), "N": int(packings.n_particles),
+               "L": float(packings.box_size[i]), "phi": float(packings.phi[i]), "k": float(k)}
+        row.update(summary(lr, omega, zeta=zeta, cycle=cycle))
+        rows.append(row)
+    return rows
