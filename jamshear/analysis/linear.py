@@ -45,13 +45,14 @@ From rest. Started at ``u = 0``, ``γ = 0`` at ``t = 0``, each mode adds the tra
 with ``w_k`` the mode's term of G''. This is the exact continuous-time response the
 dynamics must reproduce at γ0 → 0 (``linear_response_cycle3_from_rest`` of the reference).
 
-Cost (measured on 2 CPU cores shared with other jobs, load 5–8, float64, after compilation; random φ = 0.87
-configurations with all particles kept). Hessian by 2N chunked Hessian-vector products,
-O(N (N + P)); ``eigh`` of the (2N−2)² matrix, O(N³), dominates:
-N = 256: 0.03 s + 0.1–1 s (load-dependent); N = 1000: 0.8 s + 2 s; N = 2000: 7 s + 19 s. N = 4000 extrapolates
-to ~30 s + ~2.5 min with 0.5 GB per dense matrix (~2.5 GB peak): still practical for a
-handful of samples; beyond N ≈ 5000 a sparse Hessian with iterative solves is needed
-(not implemented). Compilation adds ~1–4 s per new (N, M, P). See docs/linear-response.md.
+Cost (2 CPU cores shared with other jobs, load 5–8, float64, after compilation; random
+φ = 0.87 configurations with all particles kept). Hessian by 2N chunked Hessian-vector
+products, O(N (N + P)); ``eigh`` of the (2N−2)² matrix, O(N³), dominates:
+N = 256: 0.03 s + 0.1–1 s (load-dependent); N = 1000: 0.8 s + 2 s; N = 2000: 7 s + 19 s.
+N = 4000 extrapolates to ~30 s + ~2.5 min with 0.5 GB per dense matrix (~2.5 GB peak):
+still practical for a handful of samples; beyond N ≈ 5000 a sparse Hessian with
+iterative solves is needed (not implemented). Compilation adds ~1–4 s per new (N, M, P).
+See docs/linear-response.md.
 """
 
 from __future__ import annotations
