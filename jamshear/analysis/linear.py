@@ -341,3 +341,10 @@ def packings_summary(packings, omega, k=1.0, zeta=1.0, cycle: int = 3, samples=N
         row.update(summary(lr, omega, zeta=zeta, cycle=cycle))
         rows.append(row)
     return rows
+
+
+def complex_modulus_batch(packings, omega, k=1.0, zeta=1.0):
+    """Steady ``(G' (S, W), G'' (S, W))`` of every sample of a
+    :class:`jamshear.io.Packings` at frequencies ``omega (W,)`` (numpy arrays)."""
+    rows = packings_summary(packings, omega, k=k, zeta=zeta)
+    return (np.array([r["G_storage"] for r in rows]), np.array([r["G_loss"] for r in rows]))
