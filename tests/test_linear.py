@@ -11,7 +11,7 @@ import pytest
 from jamshear import energy as E
 from jamshear.analysis import linear as LR
 from jamshear.cli import main
-from jamshear.io import Packings, write_packings
+from jamshear.io import Packings, read_packings, write_packings
 from jamshear.space import to_real
 
 # The reference is another float64 dense-Hessian code: the same formulae, so agreement is
@@ -150,6 +150,9 @@ def test_cli_json_matches_function_and_translation_invariance(tmp_path, capsys, 
         for key in ("G_storage", "G_loss", "G_storage_from_rest", "G_loss_from_rest"):
             assert rel(o[key], want[key]) < 1e-9, key
         assert o["omega"] == omega and o["n_rattlers"] == want["n_rattlers"]
+    gs, gl = LR.complex_modulus_batch(read_packings(path)[0], omega)
+    assert gs.shape == (2, 3) and rel(gs, [want["G_storage"]] * 2) < 1e-9
+    assert rel(gl, [want["G_loss"]] * 2) < 1e-9
     assert main(["linear", str(path), "--samples", "1", "--omega", "1e-2"]) == 0
     table = capsys.readouterr().out
     assert "sample 1" in table and "sample 0" not in table and "G_static" in table
