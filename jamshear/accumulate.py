@@ -45,7 +45,9 @@ def init(batch: int, n: int, capacity: int, K: int, dtype=jnp.float64) -> Accumu
 
 def harmonic_weights(theta, K: int):
     """``(sin kθ, cos kθ)`` for k = 1..K, each ``(K,)``."""
-    kt = jnp.arange(1, K + 1, dtype=jnp.result_type(theta, jnp.float32)) * theta
+    # integer k times θ keeps θ's precision (a float32 arange would demote a weakly
+    # typed float64 θ to float32 and cost ~1e-8 in the higher harmonics)
+    kt = jnp.arange(1, K + 1) * theta
     return jnp.sin(kt), jnp.cos(kt)
 
 

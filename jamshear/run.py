@@ -27,7 +27,7 @@ from jamshear.analysis import fourier as F
 from jamshear.analysis import moduli as M
 from jamshear.analysis import states as ST
 from jamshear.checks import ParameterError, check_range, require_x64
-from jamshear.dynamics.overdamped import ListParams, System, max_eigenvalue
+from jamshear.dynamics.overdamped import ListParams, System, max_eigenvalue, maybe_rebuild
 from jamshear.io import Packings, load_checkpoint, packing_hash, save_checkpoint
 from jamshear.protocol import Oscillation, check_gamma0, oscillation
 
@@ -51,15 +51,19 @@ class RunConfig(NamedTuple):
     dynamics: str = "overdamped"
 
 
-def make_config(gamma0, omega, *, samples: int, dt=0.05, cycles=20, K=5, record_cycles=2,
-                record_phases=256, m_max=4, d_c=1e-4, skin=0.3, chunk_steps=0, k=1.0,
+def make_config(gamma0, omega, *, samples: int, dt=0.05, cycles=20, K=5, record_cycles=None,
+                record_phases=None, m_max=4, d_c=1e-4, skin=0.3, chunk_steps=0, k=1.0,
                 zeta=1.0, dynamics="overdamped") -> RunConfig:
     """Validate run parameters; ``gamma0`` is a scalar or one value per sample."""
     g = np.broadcast_to(np.asarray(gamma0, np.float64), (samples,))
     check_gamma0(g)
     osc = oscillation(omega, dt, cycles)
     check_range("K", K, 1, 64, integer=True)
+    if record_cycles is None:
+        record_cycles = min(2, osc.cycles)
     check_range("record_cycles", record_cycles, 0, osc.cycles, integer=True)
+    if record_phases is None:
+        record_phases = min(256, osc.steps_per_cycle)
     check_range("record_phases", record_phases, 2, osc.steps_per_cycle, integer=True)
     check_range("m_max", m_max, 1, 64, integer=True)
     check_range("d_c", d_c, 0.0, None, lo_open=True)
@@ -79,6 +83,7 @@ def make_config(gamma0, omega, *, samples: int, dt=0.05, cycles=20, K=5, record_
 # Stepper whose state has fields s, pairs, step (and any others it needs).
 DYNAMICS = {
     "overdamped": "jamshear.dynamics.overdamped:from_config",
+    "underdamped": "jamshear.dynamics.underdamped:from_config",
 }
 
 
@@ -128,16 +133,18 @@ def _make_chunk(n_step: int, dt_eff: float, lp: ListParams, config: RunConfig,
     return jax.jit(chunk)
 
 
-def _observe(state, system: System, n_step: int, k):
-    """σ and contacts at the current state (host bookkeeping, outside the loop)."""
+def _observe(state, system: System, n_step: int, k, lp: ListParams):
+    """σ and contacts at the current state (host bookkeeping, outside the loop), on a
+    list refreshed exactly as the next step would refresh it."""
     theta = (2 * jnp.pi / n_step) * jnp.mod(state.step, n_step)
     gamma = system.gamma0 * jnp.sin(theta)
-    sigma = E.shear_stress(state.s, state.pairs, system.L, gamma, k)
-    contact = E.contact_mask(state.s, state.pairs, system.L, gamma)
-    return sigma, contact
+    pairs, _, _ = maybe_rebuild(state.pairs, state.s, system, gamma, lp)
+    sigma = E.shear_stress(state.s, pairs, system.L, gamma, k)
+    contact = E.contact_mask(state.s, pairs, system.L, gamma)
+    return sigma, contact, pairs
 
 
-_observe_jit = jax.jit(_observe, static_argnums=2)
+_observe_jit = jax.jit(_observe, static_argnums=(2, 4))
 
 
 @jax.jit
@@ -213,7 +220,8 @@ def check_time_step(pk: Packings, dt: float, k: float, zeta: float, skin: float)
 
 def run(packings: Packings, config: RunConfig, *, checkpoint: str | Path | None = None,
         resume: bool = False, checkpoint_interval: float = 300.0, progress: bool = True,
-        check_dt: bool = True, meta: dict | None = None) -> dict[str, Any]:
+        check_dt: bool = True, meta: dict | None = None,
+        capacity: int | None = None) -> dict[str, Any]:
     """Run the oscillatory protocol on a batch of packings.
 
     Args:
@@ -222,6 +230,9 @@ def run(packings: Packings, config: RunConfig, *, checkpoint: str | Path | None 
       checkpoint: path of the checkpoint file (written atomically every
         ``checkpoint_interval`` seconds, at the end, and on SIGINT/SIGTERM).
       resume: continue from ``checkpoint`` (must match packings and config).
+      check_dt: refuse Δt beyond the Euler stability limit (power iteration, 200 HVPs).
+      capacity: initial pairs per sample (default: 1.3 × the count at the start, in
+        multiples of 256); overflow is detected and the chunk redone with more.
     Returns:
       dict of result arrays and attributes (see docs/file-format.md, "Run file").
     """
@@ -245,7 +256,8 @@ def run(packings: Packings, config: RunConfig, *, checkpoint: str | Path | None 
     rec_first = config.cycles - config.record_cycles
     chunk = config.chunk_steps or _auto_chunk(S, N)
 
-    cap = P.suggest_capacity(P.count_candidates(s0, system.L, 0.0, r_cut + config.skin))
+    cap = capacity or P.suggest_capacity(
+        P.count_candidates(s0, system.L, 0.0, r_cut + config.skin))
     factory = stepper_factory(config.dynamics)
     if resume:
         if checkpoint is None or not Path(checkpoint).exists():
@@ -315,10 +327,11 @@ def run(packings: Packings, config: RunConfig, *, checkpoint: str | Path | None 
             rec_off = _record_offsets(n_step, rec_phases) if record else np.array([], int)
             if offset == 0:
                 if measure:
-                    _, contact = _observe_jit(state, system, n_step, config.k)
+                    _, contact, fresh = _observe_jit(state, system, n_step, config.k, lp)
+                    state = state._replace(pairs=fresh)  # what the next step would build
                     acc = A.start_measurement(acc, system.L[:, None, None] * state.s, contact)
             if record and offset == 0:
-                _record(tracker, state, system, n_step, config, cycle - rec_first, 0)
+                _record(tracker, state, system, n_step, config, lp, cycle - rec_first, 0)
             for end in _boundaries(n_step, chunk, record, rec_phases):
                 if end <= offset:
                     continue
@@ -345,7 +358,7 @@ def run(packings: Packings, config: RunConfig, *, checkpoint: str | Path | None 
                     bar.update(end - (bar.n - cycle * n_step))
                 if record and offset < n_step and offset in set(rec_off.tolist()):
                     m = int(np.nonzero(rec_off == offset)[0][0])
-                    _record(tracker, state, system, n_step, config, cycle - rec_first, m)
+                    _record(tracker, state, system, n_step, config, lp, cycle - rec_first, m)
                 if stop["signal"] is not None:
                     save(cycle, offset)
                     raise Interrupted(f"stopped by signal {stop['signal']} in cycle "
@@ -363,9 +376,11 @@ def run(packings: Packings, config: RunConfig, *, checkpoint: str | Path | None 
             tracker.potential[:, cycle + 1] = np.asarray(_energy_jit(state, system))
             if measure:
                 # close the loop: the end state is the start of the next period
-                _, contact = _observe_jit(state, system, n_step, config.k)
-                acc = acc._replace(toggles=acc.toggles + (contact != acc.prev_contact),
-                                   prev_contact=contact)
+                _, contact, fresh = _observe_jit(state, system, n_step, config.k, lp)
+                prev = P.carry_over(state.pairs, fresh, acc.prev_contact, N, fill=False)
+                toggles = P.carry_over(state.pairs, fresh, acc.toggles, N, fill=0)
+                state = state._replace(pairs=fresh)
+                acc = acc._replace(toggles=toggles + (contact != prev), prev_contact=contact)
             else:
                 acc = A.reset_stress(acc)
             cycle, offset = cycle + 1, 0
@@ -384,13 +399,13 @@ def run(packings: Packings, config: RunConfig, *, checkpoint: str | Path | None 
     return _results(state, acc, tracker, system, config, osc, lp, packings, phash, meta)
 
 
-def _record(tracker, state, system, n_step, config, rec_cycle, m):
-    sigma, contact = _observe_jit(state, system, n_step, config.k)
+def _record(tracker, state, system, n_step, config, lp, rec_cycle, m):
+    sigma, contact, fresh = _observe_jit(state, system, n_step, config.k, lp)
     j = rec_cycle * config.record_phases + m
     tracker.traj[:, j] = np.asarray(system.L[:, None, None] * state.s)
     tracker.traj_sigma[:, j] = np.asarray(sigma)
     tracker.traj_theta[j] = 2 * np.pi * (int(state.step) % n_step) / n_step
-    z = E.contacts_per_particle(contact, state.pairs, state.s.shape[-2])
+    z = E.contacts_per_particle(contact, fresh, state.s.shape[-2])
     tracker.contact_z[:, j] = np.asarray(jnp.mean(z, axis=-1))
 
 

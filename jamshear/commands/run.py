@@ -21,10 +21,10 @@ def register(sub) -> argparse.ArgumentParser:
                    help="requested time step [τ0] (default 0.05; below the Euler limit)")
     p.add_argument("--K", type=int, default=5, help="stress/trajectory harmonics 1..K (default 5)")
     p.add_argument("--samples", default=None, help="sample indices, e.g. '0,2,4-7' (default all)")
-    p.add_argument("--record-phases", type=int, default=256,
-                   help="trajectory samples per recorded cycle (default 256)")
-    p.add_argument("--record-cycles", type=int, default=2,
-                   help="last cycles whose trajectory is sampled (default 2)")
+    p.add_argument("--record-phases", type=int, default=None,
+                   help="trajectory samples per recorded cycle (default min(256, steps per cycle))")
+    p.add_argument("--record-cycles", type=int, default=None,
+                   help="last cycles whose trajectory is sampled (default min(2, cycles))")
     p.add_argument("--skin", type=float, default=0.3, help="pair-list skin [d0] (default 0.3)")
     p.add_argument("--chunk-steps", type=int, default=0,
                    help="steps per compiled chunk (default: automatic)")

@@ -1,0 +1,190 @@
+"""The oscillatory-shear engine against independent codes and its own invariants."""
+
+import math
+
+import numpy as np
+import pytest
+
+from jamshear import run as R
+from jamshear.analysis import fourier as F
+from jamshear.analysis import moduli as M
+from jamshear.checks import ParameterError
+from jamshear.io import Packings
+
+
+def _ref_packings(ref, copies=1):
+    return Packings(
+        np.repeat(ref["positions"][None], copies, 0),
+        np.repeat(ref["diameters"][None], copies, 0),
+        np.full(copies, ref["L"]),
+        np.full(copies, 0.87),
+    )
+
+
+@pytest.fixture(scope="module")
+def ref_run_5_cycles(reference_packing):
+    pk = _ref_packings(reference_packing)
+    cfg = R.make_config(0.01, 1e-2, samples=1, cycles=5)
+    return R.run(pk, cfg, progress=False)
+
+
+def test_moduli_match_lammps_and_independent_euler(ref_run_5_cycles, reference_packing):
+    """G'_n, G''_n (n = 1..5) at γ0 = 0.01, ω = 1e-2, 5 cycles.
+
+    Tolerances: the independent SPEC §2 Euler code integrates the same scheme, so only
+    summation order differs (≤ 1e-6 G'_1 absolute, measured ~1e-9); LAMMPS's
+    deform/remap update differs at O(Δt²)-ish (≤ 1e-5 G'_1, measured ~3e-7)."""
+    ref = reference_packing["ref"]["gamma0_0.01_omega_1e-2_5_cycles"]
+    d = ref_run_5_cycles["data"]
+    assert ref_run_5_cycles["attrs"]["steps_per_cycle"] == ref["n_step"]
+    assert ref_run_5_cycles["attrs"]["dt_eff"] == pytest.approx(ref["dt_eff"], rel=1e-14)
+    scale = ref["euler_fractional_SPEC_section2"]["G_storage_n"][0]
+    for code, tol in [("euler_fractional_SPEC_section2", 1e-6),
+                      ("LAMMPS_2025_fix_brownian_rng_none_deform_wiggle_remap_x", 1e-5)]:
+        np.testing.assert_allclose(d["G_storage_n"][0], ref[code]["G_storage_n"], rtol=0,
+                                   atol=tol * scale)
+        np.testing.assert_allclose(d["G_loss_n"][0], ref[code]["G_loss_n"], rtol=0,
+                                   atol=tol * scale)
+    assert d["dr"][0, -1] == pytest.approx(
+        ref["euler_fractional_SPEC_section2"]["dr_last_cycle"], rel=1e-4)
+    assert d["absorbing"][0] and d["period"][0] == 1
+
+
+def test_schedule_identity(ref_run_5_cycles):
+    a = ref_run_5_cycles["attrs"]
+    assert a["dt_eff"] * a["steps_per_cycle"] * a["omega"] == pytest.approx(2 * math.pi, rel=1e-14)
+    assert a["dt_eff"] <= a["dt"]
+
+
+def test_output_shapes(ref_run_5_cycles):
+    d = ref_run_5_cycles["data"]
+    S, N, K, C = 1, 256, 5, 5
+    assert d["G_storage"].shape == (S,) and d["G_storage_n"].shape == (S, K)
+    assert d["G_storage_cycle"].shape == (S, C)
+    assert d["strobe_positions"].shape == (S, C + 1, N, 2)
+    assert d["dr"].shape == (S, C)
+    assert d["fourier/R"].shape == (S, N, 2) and d["fourier/a"].shape == (S, K, N, 2)
+    assert d["final_positions"].shape == (S, N, 2)
+    L = d["box_size"][0]
+    assert np.all((d["final_positions"] >= 0) & (d["final_positions"] < L))
+    # last cycle of the per-cycle record is the reported value
+    assert d["G_storage_cycle"][0, -1] == d["G_storage"][0]
+
+
+def test_dynamics_matches_linear_response_from_rest(reference_packing):
+    """γ0 = 1e-6, ω = 1e-2, 3 cycles from rest: the exact continuous-time linear response
+    over cycle 3 (independent Hessian code). Euler's O(Δt) error: measured 1e-5 in G',
+    1.6e-4 in G'' (the paper's Euler scheme is 2.6e-4 off); the issue allows 1e-3."""
+    lr = reference_packing["ref"]["linear_response_cycle3_from_rest"]
+    pk = _ref_packings(reference_packing)
+    res = R.run(pk, R.make_config(1e-6, 1e-2, samples=1, cycles=3, record_cycles=0),
+                progress=False)
+    d = res["data"]
+    assert d["G_storage"][0] == pytest.approx(lr["G_storage"][0], rel=1e-4)
+    assert d["G_loss"][0] == pytest.approx(lr["G_loss"][0], rel=1e-3)
+
+
+@pytest.fixture(scope="module")
+def small_runs(reference_packing):
+    """Two samples with different γ0 in one batch, and each alone (ω = 0.2)."""
+    pk = _ref_packings(reference_packing, 2)
+    kw = dict(cycles=2, record_phases=32, chunk_steps=100)
+    both = R.run(pk, R.make_config([2e-3, 2e-2], 0.2, samples=2, **kw), progress=False)
+    one = [R.run(pk.select([b]), R.make_config(g, 0.2, samples=1, **kw), progress=False)
+           for b, g in enumerate([2e-3, 2e-2])]
+    return both, one
+
+
+def test_batch_equals_one_by_one(small_runs):
+    both, one = small_runs
+    for key in ["G_storage_n", "G_loss_n", "fourier/a", "fourier/b", "fourier/R",
+                "strobe_positions", "N_cc"]:
+        joined = np.concatenate([o["data"][key] for o in one])
+        np.testing.assert_allclose(both["data"][key], joined, rtol=1e-11, atol=1e-14,
+                                   err_msg=key)
+
+
+def test_accumulators_equal_posthoc_integrals(reference_packing):
+    """Record every step of the last cycle, then integrate σ(θ) and r̃(θ) after the
+    fact: the streamed harmonics and Fourier coefficients must agree to round-off."""
+    pk = _ref_packings(reference_packing)
+    cfg = R.make_config(0.02, 0.5, samples=1, cycles=2, record_cycles=1,
+                        record_phases=R.oscillation(0.5, 0.05, 2).steps_per_cycle)
+    d = R.run(pk, cfg, progress=False)["data"]
+    n = d["trajectory/sigma"].shape[1]
+    assert n == R.oscillation(0.5, 0.05, 2).steps_per_cycle
+    np.testing.assert_allclose(np.diff(d["trajectory/theta"]), 2 * np.pi / n, rtol=1e-12)
+    Gn, Gppn = M.harmonics(d["trajectory/sigma"], 0.02, 5)
+    np.testing.assert_allclose(d["G_storage_n"], Gn, rtol=1e-10, atol=1e-13)
+    np.testing.assert_allclose(d["G_loss_n"], Gppn, rtol=1e-10, atol=1e-13)
+    Rc, a, b = F.coefficients(d["trajectory/positions"], 5)
+    L = d["box_size"][0]
+    np.testing.assert_allclose(d["fourier/a"], a, atol=1e-12)
+    np.testing.assert_allclose(d["fourier/b"], b, atol=1e-12)
+    np.testing.assert_allclose(d["fourier/R"], np.mod(Rc, L), atol=1e-10)
+
+
+def test_absorbing_small_and_plastic_large_amplitude(reference_packing):
+    pk = _ref_packings(reference_packing, 2)
+    d = R.run(pk, R.make_config([1e-3, 0.3], 0.1, samples=2, cycles=4, record_cycles=0),
+              progress=False)["data"]
+    assert bool(d["absorbing"][0]) and d["dr"][0, -1] < 1e-4
+    assert not bool(d["absorbing"][1]) and d["dr"][1, -1] > 1e-3
+
+
+def test_overflow_reallocates_instead_of_dropping(reference_packing, small_runs):
+    """Starting with a far too small capacity gives the same physics as the default."""
+    pk = _ref_packings(reference_packing, 2).select([0])
+    kw = dict(cycles=2, record_phases=32, chunk_steps=100)
+    tiny = R.run(pk, R.make_config(2e-3, 0.2, samples=1, **kw), progress=False, capacity=256)
+    ref = small_runs[1][0]
+    assert tiny["attrs"]["pair_capacity"] > 256
+    np.testing.assert_allclose(tiny["data"]["G_storage_n"], ref["data"]["G_storage_n"],
+                               rtol=1e-10)
+
+
+def test_energy_balance_closes_at_order_dt(reference_packing):
+    """W = D + ΔU over a cycle; the explicit Euler bookkeeping is first order in Δt."""
+    pk = _ref_packings(reference_packing)
+    errs = []
+    for dt in (0.05, 0.025):
+        d = R.run(pk, R.make_config(0.01, 0.2, samples=1, dt=dt, cycles=2, record_cycles=0),
+                  progress=False)["data"]
+        W, D = d["energy/work"][0, -1], d["energy/dissipated"][0, -1]
+        dU = np.diff(d["energy/potential"][0])[-1]
+        errs.append(abs(W - D - dU) / D)
+    order = math.log(errs[0] / errs[1], 2)
+    assert errs[0] < 0.02
+    assert 0.8 < order < 1.3, (errs, order)
+
+
+def test_blow_up_is_reported(reference_packing):
+    """Two disks on top of each other (r = 0) make the force NaN; the in-loop status flag
+    stops the run with a message instead of writing NaN results. (Harmonic contacts
+    bound |F|, so a too-large Δt alone scrambles but cannot overflow the state.)"""
+    pk = _ref_packings(reference_packing)
+    pk.positions[0, 1] = pk.positions[0, 0]
+    cfg = R.make_config(0.01, 0.2, samples=1, cycles=2, record_cycles=0)
+    with pytest.raises(R.RunFault, match="non-finite"):
+        R.run(pk, cfg, progress=False, check_dt=False)
+
+
+@pytest.mark.parametrize("kwargs, name", [
+    (dict(gamma0=-0.1, omega=1e-2), "gamma0"),
+    (dict(gamma0=0.6, omega=1e-2), "gamma0"),
+    (dict(gamma0=0.01, omega=0.0), "omega"),
+    (dict(gamma0=0.01, omega=-1.0), "omega"),
+    (dict(gamma0=0.01, omega=1e-2, dt=0.0), "dt"),
+    (dict(gamma0=0.01, omega=1e-2, cycles=0), "cycles"),
+    (dict(gamma0=0.01, omega=1e-2, K=0), "K"),
+    (dict(gamma0=0.01, omega=1e-2, dynamics="brownian"), "dynamics"),
+])
+def test_bad_parameters(kwargs, name):
+    with pytest.raises(ParameterError, match=name):
+        R.make_config(samples=1, **kwargs)
+
+
+def test_dt_beyond_stability_limit_refused(reference_packing):
+    pk = _ref_packings(reference_packing)
+    with pytest.raises(ParameterError, match=r"dt=0\.4 .*stability"):
+        R.run(pk, R.make_config(0.01, 1e-2, samples=1, dt=0.4, cycles=1), progress=False)
