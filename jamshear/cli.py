@@ -15,6 +15,7 @@ import sys
 COMMANDS = (
     "prepare",
     "run",
+    "demo",
     "linear",
     "analyze",
 )
