@@ -166,6 +166,7 @@ PACKING_UNITS = {
     "max_force": "k d0",
     "z": "1",
     "n_rattlers": "1",
+    "n_contacts": "1",
     "phi_J": "1",
     "seed": "1",
 }

@@ -54,7 +54,10 @@ class RelaxResult(NamedTuple):
 
 def _fire_segment(r, diameters, L, pairs, ftol, steps, r_cut, skin, k):
     """FIRE on one sample until converged, rebuild needed, or ``steps`` done."""
-    _, shift = jmd_space.periodic(L)
+    # Unwrapped within a segment: the rebuild test measures displacements since the
+    # build, and a wrapped boundary crossing would look like a jump of L (a needless
+    # rebuild that also restarts FIRE). The minimum image makes wrapping unnecessary.
+    _, shift = jmd_space.periodic(L, wrapped=False)
 
     def force(x, **_):
         return E.forces(x / L, pairs, L, 0.0, k)
