@@ -106,7 +106,7 @@ class RunFault(RuntimeError):
 
 
 def _make_chunk(n_step: int, dt_eff: float, lp: ListParams, config: RunConfig,
-                measure: bool):
+                measure: bool, mesh=None):
     stepper = stepper_factory(config.dynamics)(n_step, dt_eff, lp, config)
     K = config.K
 
@@ -128,9 +128,54 @@ def _make_chunk(n_step: int, dt_eff: float, lp: ListParams, config: RunConfig,
 
         state, acc = jax.lax.fori_loop(0, nsteps, body, (state, acc))
         finite = jnp.all(jnp.isfinite(state.s))
-        return state, acc, finite, jnp.any(state.pairs.overflow)
+        overflow = jnp.any(state.pairs.overflow)
+        if mesh is not None:  # flags are global over the shards
+            finite = jax.lax.pmin(finite.astype(jnp.int32), "batch") > 0
+            overflow = jax.lax.pmax(overflow.astype(jnp.int32), "batch") > 0
+        return state, acc, finite, overflow
 
-    return jax.jit(chunk)
+    if mesh is None:
+        return jax.jit(chunk)
+    return _shard_over_batch(chunk, mesh)
+
+
+def _batch_specs(tree):
+    """Leading axis of every array is the sample axis; scalars are replicated."""
+    from jax.sharding import PartitionSpec
+
+    return jax.tree.map(lambda x: PartitionSpec("batch") if jnp.ndim(x) else PartitionSpec(),
+                        tree)
+
+
+def _shard_over_batch(chunk, mesh):
+    """Run ``chunk`` with the sample axis split over the devices of ``mesh`` (each
+    device advances its own flattened sub-batch; no communication but the flags)."""
+    from jax.sharding import PartitionSpec
+
+    compiled = {}
+
+    def call(state, acc, system, nsteps):
+        if "f" not in compiled:
+            in_specs = (_batch_specs(state), _batch_specs(acc), _batch_specs(system),
+                        PartitionSpec())
+            out_specs = (_batch_specs(state), _batch_specs(acc), PartitionSpec(),
+                         PartitionSpec())
+            compiled["f"] = jax.jit(jax.shard_map(chunk, mesh=mesh, in_specs=in_specs,
+                                                  out_specs=out_specs, check_vma=False))
+        return compiled["f"](state, acc, system, jnp.asarray(nsteps))
+
+    return call
+
+
+def batch_mesh(devices=None):
+    """A 1-D mesh named ``"batch"`` over ``devices`` (default: all local devices), or
+    None for a single device."""
+    from jax.sharding import Mesh
+
+    devices = list(jax.local_devices() if devices is None else devices)
+    if len(devices) < 2:
+        return None
+    return Mesh(np.array(devices), ("batch",))
 
 
 def _observe(state, system: System, n_step: int, k, lp: ListParams):
@@ -221,7 +266,7 @@ def check_time_step(pk: Packings, dt: float, k: float, zeta: float, skin: float)
 def run(packings: Packings, config: RunConfig, *, checkpoint: str | Path | None = None,
         resume: bool = False, checkpoint_interval: float = 300.0, progress: bool = True,
         check_dt: bool = True, meta: dict | None = None,
-        capacity: int | None = None) -> dict[str, Any]:
+        capacity: int | None = None, devices=None) -> dict[str, Any]:
     """Run the oscillatory protocol on a batch of packings.
 
     Args:
@@ -233,13 +278,41 @@ def run(packings: Packings, config: RunConfig, *, checkpoint: str | Path | None 
       check_dt: refuse Δt beyond the Euler stability limit (power iteration, 200 HVPs).
       capacity: initial pairs per sample (default: 1.3 × the count at the start, in
         multiples of 256); overflow is detected and the chunk redone with more.
+      devices: devices to shard the sample axis over (default: all local devices);
+        the batch is padded with copies of its last sample to a multiple of their
+        number and the padding is dropped from the results.
     Returns:
       dict of result arrays and attributes (see docs/file-format.md, "Run file").
     """
     require_x64()
-    S, N = packings.n_samples, packings.n_particles
+    S = packings.n_samples
     if len(config.gamma0) != S:
         raise ParameterError(f"gamma0 has {len(config.gamma0)} values for {S} samples")
+    mesh = batch_mesh(devices)
+    n_dev = 1 if mesh is None else mesh.size
+    pad = (-S) % n_dev
+    phash = packing_hash(packings)
+    if pad:
+        idx = np.r_[np.arange(S), np.full(pad, S - 1)]
+        packings = packings.select(idx)
+        config = config._replace(gamma0=tuple(np.asarray(config.gamma0)[idx].tolist()))
+    result = _run(packings, config, checkpoint=checkpoint, resume=resume,
+                  checkpoint_interval=checkpoint_interval, progress=progress,
+                  check_dt=check_dt, meta=meta, capacity=capacity, mesh=mesh, phash=phash)
+    if pad:
+        result["data"] = {k: (v if k in _SHARED_KEYS else v[:S])
+                          for k, v in result["data"].items()}
+        result["attrs"]["samples"] = S
+    result["attrs"]["devices"] = n_dev
+    return result
+
+
+_SHARED_KEYS = {"trajectory/theta"}  # datasets without a sample axis
+
+
+def _run(packings: Packings, config: RunConfig, *, checkpoint, resume, checkpoint_interval,
+         progress, check_dt, meta, capacity, mesh, phash):
+    S, N = packings.n_samples, packings.n_particles
     osc: Oscillation = oscillation(config.omega, config.dt, config.cycles)
     n_step, dt_eff, K = osc.steps_per_cycle, osc.dt_eff, config.K
     if check_dt:
@@ -251,7 +324,7 @@ def run(packings: Packings, config: RunConfig, *, checkpoint: str | Path | None 
     r_cut = float(np.max(packings.diameters))
     s0 = jnp.asarray(packings.positions / packings.box_size[:, None, None])
     cfg_dict = config._asdict()
-    phash = packing_hash(packings)
+    cfg_dict["devices"] = 1 if mesh is None else mesh.size
     rec_phases = config.record_phases
     rec_first = config.cycles - config.record_cycles
     chunk = config.chunk_steps or _auto_chunk(S, N)
@@ -288,7 +361,7 @@ def run(packings: Packings, config: RunConfig, *, checkpoint: str | Path | None 
     def chunk_fn(measure):
         key = (lp, measure)
         if key not in chunks:
-            chunks[key] = _make_chunk(n_step, dt_eff, lp, config, measure)
+            chunks[key] = _make_chunk(n_step, dt_eff, lp, config, measure, mesh)
         return chunks[key]
 
     stop = {"signal": None}

@@ -79,25 +79,33 @@ def pair_pass(s, pairs: P.PairList, L, gamma, k):
 
 def maybe_rebuild(pairs: P.PairList, s, system: System, gamma, lp: ListParams,
                   per_pair=()):
-    """Rebuild the list (all samples) if any sample fails the shear-aware bound;
-    per-pair arrays in ``per_pair`` follow their pairs (:func:`jamshear.pairs.carry_over`).
+    """Rebuild the list of every sample that fails the shear-aware bound; per-pair arrays
+    in ``per_pair`` follow their pairs (:func:`jamshear.pairs.carry_over`).
 
-    Returns ``(pairs, per_pair, rebuilt)``.
+    The decision is per sample, so a sample's trajectory does not depend on which other
+    samples share its batch (or its device). Returns ``(pairs, per_pair, rebuilt)``.
     """
-    need = jnp.any(P.needs_rebuild(pairs, s, system.L, gamma, lp.r_cut, lp.skin))
+    need = P.needs_rebuild(pairs, s, system.L, gamma, lp.r_cut, lp.skin)
     n = s.shape[-2]
+
+    def select(new, old):
+        mask = need.reshape(need.shape + (1,) * (new.ndim - need.ndim))
+        return jnp.where(mask, new, old)
 
     def rebuild(args):
         old, extra = args
         new = P.build_fn(s, system.diameters, system.L, gamma, lp.r_cut + lp.skin,
                          lp.capacity)
         new = new._replace(overflow=new.overflow | old.overflow)
-        extra = tuple(P.carry_over(old, new, v, n, fill=jnp.zeros((), v.dtype))
-                      for v in extra)
-        return new, extra
+        extra_new = tuple(P.carry_over(old, new, v, n, fill=jnp.zeros((), v.dtype))
+                          for v in extra)
+        new = jax.tree.map(select, new, old)
+        extra_new = tuple(select(a, b) for a, b in zip(extra_new, extra))
+        return new, extra_new
 
-    pairs, per_pair = jax.lax.cond(need, rebuild, lambda a: a, (pairs, tuple(per_pair)))
-    return pairs, per_pair, need
+    any_need = jnp.any(need)
+    pairs, per_pair = jax.lax.cond(any_need, rebuild, lambda a: a, (pairs, tuple(per_pair)))
+    return pairs, per_pair, any_need
 
 
 def overdamped(n_step: int, dt_eff: float, lp: ListParams) -> Stepper:
