@@ -16,6 +16,8 @@ COMMANDS = (
     "prepare",
     "run",
     "demo",
+    "sweep",
+    "merge",
     "linear",
     "analyze",
 )
