@@ -1,0 +1,153 @@
+"""Sweeps, parts, merging, host-device sharding and jax.distributed on localhost."""
+
+import os
+import socket
+import subprocess
+import sys
+import textwrap
+
+import h5py
+import numpy as np
+import pytest
+
+from jamshear import sweep as SW
+from jamshear.checks import ParameterError
+from jamshear.cli import main
+
+TOML = """
+[sweep]
+n = 32
+phi = [0.87]
+gamma0 = [0.002, 0.02]
+omega = [0.5]
+samples = 2
+cycles = 2
+batch_size = 3
+record_phases = 16
+"""
+
+
+def _compare(a_path, b_path, keys=("G_storage_n", "G_loss_n", "fourier/a", "fourier/R", "dr",
+                                   "strobe_positions", "N_cc", "gamma0")):
+    with h5py.File(a_path) as a, h5py.File(b_path) as b:
+        for k in keys:
+            np.testing.assert_array_equal(a[k][()], b[k][()], err_msg=k)
+
+
+@pytest.fixture(scope="module")
+def one_process(tmp_path_factory):
+    root = tmp_path_factory.mktemp("sweep")
+    (root / "cfg.toml").write_text(TOML)
+    assert main(["sweep", str(root / "cfg.toml"), "--out", str(root / "one"), "--quiet"]) == 0
+    return root
+
+
+def test_sweep_layout_and_merge(one_process):
+    root = one_process / "one"
+    merged = root / "omega_0.5.h5"
+    assert merged.exists()
+    with h5py.File(merged) as f:
+        assert f["G_storage"].shape == (4,)
+        np.testing.assert_array_equal(f["gamma0"][()], [0.002, 0.002, 0.02, 0.02])
+        np.testing.assert_array_equal(f["sample_index"][()], [0, 1, 0, 1])
+    # two batches (batch_size 3 for 4 combinations)
+    assert sorted(p.name for p in (root / "runs").glob("*.h5")) == [
+        "omega_0.5_batch_000.h5", "omega_0.5_batch_001.h5"]
+
+
+def test_parts_rerun_alone_equal_one_process(one_process):
+    """Each part can be run by itself (e.g. after a lost process); the merge is the same."""
+    root = one_process
+    import shutil
+
+    shutil.copytree(root / "one" / "packings", root / "parts" / "packings")
+    for part in (1, 0):
+        assert main(["sweep", str(root / "cfg.toml"), "--out", str(root / "parts"),
+                     "--part", str(part), "--parts", "2", "--quiet"]) == 0
+    _compare(root / "one" / "omega_0.5.h5", root / "parts" / "omega_0.5.h5")
+
+
+def _free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.slow
+def test_two_processes_on_localhost_equal_one_process(one_process):
+    root = one_process
+    import shutil
+
+    shutil.copytree(root / "one" / "packings", root / "dist" / "packings")
+    port = _free_port()
+    cmd = [sys.executable, "-m", "jamshear.cli", "sweep", str(root / "cfg.toml"), "--out",
+           str(root / "dist"), "--quiet", "--distributed", "--coordinator",
+           f"127.0.0.1:{port}", "--num-processes", "2", "--process-id"]
+    procs = [subprocess.Popen(cmd + [str(i)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                              text=True) for i in (0, 1)]
+    outs = [p.communicate(timeout=600)[0] for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], outs
+    assert "part 1/2" in outs[1]
+    _compare(root / "one" / "omega_0.5.h5", root / "dist" / "omega_0.5.h5")
+
+
+def test_run_on_two_host_devices_equals_one_device(tmp_path, one_process):
+    """The same `jamshear run` command with 2 XLA host devices (batch of 3 padded to 4 and
+    sharded) gives the 1-device numbers (bit-identical here; the issue asks ≤ 1e-10)."""
+    pk = one_process / "one" / "packings" / "phi_0.8700.h5"
+    script = textwrap.dedent(f"""
+        import sys
+        from jamshear.cli import main
+        sys.exit(main(["run", {str(pk)!r}, "--gamma0", "0.02", "--omega", "0.5",
+                       "--cycles", "2", "--record-phases", "16", "--quiet",
+                       "--out", sys.argv[1]]))
+    """)
+    outs = {}
+    for n_dev in (1, 2):
+        env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={n_dev}")
+        out = tmp_path / f"dev{n_dev}.h5"
+        r = subprocess.run([sys.executable, "-c", script, str(out)], env=env,
+                           capture_output=True, text=True, timeout=600)
+        assert r.returncode == 0, r.stderr
+        outs[n_dev] = out
+    with h5py.File(outs[2]) as f:
+        assert f.attrs["devices"] == 2
+    with h5py.File(outs[1]) as a, h5py.File(outs[2]) as b:
+        for k in ("G_storage", "G_loss", "G_storage_n", "G_loss_n"):
+            np.testing.assert_allclose(b[k][()], a[k][()], rtol=1e-10, atol=0)
+
+
+@pytest.mark.parametrize("body, match", [
+    ("n = 32\nphi=[0.87]\ngamma0=[0.01]\nomega=[0.5]\nsampels = 2", "unknown key"),
+    ("phi=[0.87]\ngamma0=[0.01]\nomega=[0.5]", "missing key"),
+    ("n = 33\nphi=[0.87]\ngamma0=[0.01]\nomega=[0.5]", "N=33"),
+    ("n = 32\nphi=[1.2]\ngamma0=[0.01]\nomega=[0.5]", "phi=1.2"),
+    ("n = 32\nphi=[0.87]\ngamma0=[0.9]\nomega=[0.5]", "gamma0=0.9"),
+    ("n = 32\nphi=[0.87]\ngamma0=[0.01]\nomega=[0]", "omega=0"),
+    ("n = 32\nphi=[0.87]\ngamma0=[0.01]\nomega=[0.5]\ncycles = 'x'", "cycles"),
+    ("n = 32\nphi=[0.87]\ngamma0=[]\nomega=[0.5]", "gamma0"),
+])
+def test_bad_sweep_files(tmp_path, body, match):
+    path = tmp_path / "bad.toml"
+    path.write_text("[sweep]\n" + body + "\n")
+    with pytest.raises(ParameterError, match=match):
+        SW.load_config(path)
+
+
+def test_bad_sweep_file_cli_exit_code(tmp_path, capsys):
+    path = tmp_path / "bad.toml"
+    path.write_text("[sweep\nn=")
+    assert main(["sweep", str(path), "--out", str(tmp_path / "o")]) == 2
+    assert "not valid TOML" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+def test_task_split_covers_everything_once():
+    cfg = SW.parse_config({"n": 32, "phi": [0.87, 0.86], "gamma0": [1e-3, 1e-2, 2e-2],
+                           "omega": [1e-2, 1e-3], "samples": 3, "batch_size": 5})
+    tasks = SW.run_tasks(cfg)
+    members = [m for t in tasks for m in t.members]
+    assert len(members) == 2 * 3 * 3 * 2
+    assert all(len(t.members) <= 5 for t in tasks)
+    parts = [[t for i, t in enumerate(tasks) if SW.mine(i, p, 3)] for p in range(3)]
+    assert sum(len(p) for p in parts) == len(tasks)
