@@ -27,7 +27,7 @@ from jamshear.analysis import fourier as F
 from jamshear.analysis import moduli as M
 from jamshear.analysis import states as ST
 from jamshear.checks import ParameterError, check_range, require_x64
-from jamshear.dynamics.overdamped import ListParams, System, max_eigenvalue, maybe_rebuild
+from jamshear.dynamics.overdamped import ListParams, System, max_eigenvalue
 from jamshear.io import Packings, load_checkpoint, packing_hash, save_checkpoint
 from jamshear.protocol import Oscillation, check_gamma0, oscillation
 
@@ -49,11 +49,13 @@ class RunConfig(NamedTuple):
     k: float = 1.0
     zeta: float = 1.0
     dynamics: str = "overdamped"
+    mass: float = 1.0  # particle mass m (underdamped only) [ζ τ0]
+    eta: float | None = None  # normal dashpot η (underdamped only; None: sqrt(m k))
 
 
 def make_config(gamma0, omega, *, samples: int, dt=0.05, cycles=20, K=5, record_cycles=None,
                 record_phases=None, m_max=4, d_c=1e-4, skin=0.3, chunk_steps=0, k=1.0,
-                zeta=1.0, dynamics="overdamped") -> RunConfig:
+                zeta=1.0, dynamics="overdamped", mass=1.0, eta=None) -> RunConfig:
     """Validate run parameters; ``gamma0`` is a scalar or one value per sample."""
     g = np.broadcast_to(np.asarray(gamma0, np.float64), (samples,))
     check_gamma0(g)
@@ -73,10 +75,13 @@ def make_config(gamma0, omega, *, samples: int, dt=0.05, cycles=20, K=5, record_
     check_range("zeta", zeta, 0.0, None, lo_open=True)
     if dynamics not in DYNAMICS:
         raise ParameterError(f"dynamics={dynamics!r} is not one of {sorted(DYNAMICS)}")
+    check_range("mass", mass, 0.0, None, lo_open=True)
+    if eta is not None:
+        eta = check_range("eta", eta, 0.0, None)
     return RunConfig(tuple(float(x) for x in g), float(omega), float(dt), int(cycles),
                      int(K), int(record_cycles), int(record_phases), int(m_max),
                      float(d_c), float(skin), int(chunk_steps), float(k), float(zeta),
-                     dynamics)
+                     dynamics, float(mass), eta)
 
 
 # name -> "module:factory"; a factory(n_step, dt_eff, ListParams, config) returns a
@@ -84,6 +89,12 @@ def make_config(gamma0, omega, *, samples: int, dt=0.05, cycles=20, K=5, record_
 DYNAMICS = {
     "overdamped": "jamshear.dynamics.overdamped:from_config",
     "underdamped": "jamshear.dynamics.underdamped:from_config",
+}
+
+
+SCHEMES = {
+    "overdamped": "euler-fractional (SPEC §2)",
+    "underdamped": "SLLOD leapfrog with normal dashpot (SPEC §9)",
 }
 
 
@@ -178,18 +189,17 @@ def batch_mesh(devices=None):
     return Mesh(np.array(devices), ("batch",))
 
 
-def _observe(state, system: System, n_step: int, k, lp: ListParams):
-    """σ and contacts at the current state (host bookkeeping, outside the loop), on a
-    list refreshed exactly as the next step would refresh it."""
-    theta = (2 * jnp.pi / n_step) * jnp.mod(state.step, n_step)
-    gamma = system.gamma0 * jnp.sin(theta)
-    pairs, _, _ = maybe_rebuild(state.pairs, state.s, system, gamma, lp)
-    sigma = E.shear_stress(state.s, pairs, system.L, gamma, k)
-    contact = E.contact_mask(state.s, pairs, system.L, gamma)
-    return sigma, contact, pairs
+def _make_observe(n_step: int, dt_eff: float, lp: ListParams, config: RunConfig):
+    """σ, contacts and energy flow at the current state, as the next step measures them
+    (host bookkeeping outside the loop; the stepped state is discarded). Returns a jitted
+    ``observe(state, system) -> (sigma, contact, pairs, diag)``."""
+    stepper = stepper_factory(config.dynamics)(n_step, dt_eff, lp, config)
 
+    def observe(state, system):
+        new, aux, _ = stepper.step(state, system, ())
+        return aux.sigma, aux.contact, new.pairs, aux.diag
 
-_observe_jit = jax.jit(_observe, static_argnums=(2, 4))
+    return jax.jit(observe)
 
 
 @jax.jit
@@ -227,6 +237,7 @@ class _Tracker:
         self.contact_z = np.full((S, rec_cycles * phases), np.nan)
         self.energy_flow = np.full((S, cycles, 3), np.nan)
         self.potential = np.full((S, cycles + 1), np.nan)
+        self.kinetic = np.full((S, cycles + 1), np.nan)
 
     def arrays(self):
         return dict(vars(self))
@@ -243,9 +254,11 @@ def _auto_chunk(S: int, N: int) -> int:
     return int(np.clip(2e7 / (S * N), 200, 200_000))
 
 
-def check_time_step(pk: Packings, dt: float, k: float, zeta: float, skin: float) -> float:
-    """Refuse Δt beyond the Euler stability limit ``2ζ/λ_max`` (with a 10 % margin for
-    contacts that form during the run). Returns the limit."""
+def check_time_step(pk: Packings, dt: float, k: float, zeta: float, skin: float,
+                    dynamics: str = "overdamped", mass: float = 1.0) -> float:
+    """Refuse Δt beyond the stability limit — Euler ``2ζ/λ_max`` (overdamped), leapfrog
+    ``2 sqrt(m/λ_max)`` (underdamped) — with a 10 % margin for contacts that form during
+    the run. Returns the limit."""
     s = pk.positions / pk.box_size[:, None, None]
     r_list = float(np.max(pk.diameters)) + skin
     cap = P.suggest_capacity(P.count_candidates(s, pk.box_size, 0.0, r_list))
@@ -254,11 +267,14 @@ def check_time_step(pk: Packings, dt: float, k: float, zeta: float, skin: float)
         pl = P.build(s[b], pk.diameters[b], pk.box_size[b], 0.0, r_list, cap)
         lam.append(float(max_eigenvalue(jnp.asarray(s[b]), pl, pk.box_size[b], k)))
     lam_max = max(max(lam), 1e-12)
-    limit = 0.9 * 2.0 * zeta / lam_max
+    if dynamics == "underdamped":
+        limit, name = 0.9 * 2.0 * np.sqrt(mass / lam_max), "leapfrog stability limit 2√(m/λ_max)"
+    else:
+        limit, name = 0.9 * 2.0 * zeta / lam_max, "Euler stability limit 2ζ/λ_max"
     if dt >= limit:
         raise ParameterError(
-            f"dt={dt:g} is outside (0, {limit:.4g}): beyond the Euler stability limit "
-            f"2ζ/λ_max with λ_max={lam_max:.4g} k (10% margin)"
+            f"dt={dt:g} is outside (0, {limit:.4g}): beyond the {name} with "
+            f"λ_max={lam_max:.4g} k (10% margin)"
         )
     return limit
 
@@ -316,7 +332,8 @@ def _run(packings: Packings, config: RunConfig, *, checkpoint, resume, checkpoin
     osc: Oscillation = oscillation(config.omega, config.dt, config.cycles)
     n_step, dt_eff, K = osc.steps_per_cycle, osc.dt_eff, config.K
     if check_dt:
-        check_time_step(packings, config.dt, config.k, config.zeta, config.skin)
+        check_time_step(packings, config.dt, config.k, config.zeta, config.skin,
+                        config.dynamics, config.mass)
     system = System(
         jnp.asarray(packings.box_size), jnp.asarray(packings.diameters),
         jnp.asarray(config.gamma0), jnp.full((S,), config.k), jnp.full((S,), config.zeta),
@@ -354,9 +371,16 @@ def _run(packings: Packings, config: RunConfig, *, checkpoint, resume, checkpoin
         tracker = _Tracker(S, N, K, config.cycles, config.record_cycles, rec_phases)
         tracker.strobe[:, 0] = np.asarray(system.L[:, None, None] * s0)
         tracker.potential[:, 0] = np.asarray(_energy_jit(state, system))
+        tracker.kinetic[:, 0] = 0.0  # every run starts from rest
         cycle, offset = 0, 0
 
     chunks: dict[tuple, Any] = {}
+
+    def observe(state):
+        key = (lp, "observe")
+        if key not in chunks:
+            chunks[key] = _make_observe(n_step, dt_eff, lp, config)
+        return chunks[key](state, system)
 
     def chunk_fn(measure):
         key = (lp, measure)
@@ -400,11 +424,11 @@ def _run(packings: Packings, config: RunConfig, *, checkpoint, resume, checkpoin
             rec_off = _record_offsets(n_step, rec_phases) if record else np.array([], int)
             if offset == 0:
                 if measure:
-                    _, contact, fresh = _observe_jit(state, system, n_step, config.k, lp)
+                    _, contact, fresh, _ = observe(state)
                     state = state._replace(pairs=fresh)  # what the next step would build
                     acc = A.start_measurement(acc, system.L[:, None, None] * state.s, contact)
             if record and offset == 0:
-                _record(tracker, state, system, n_step, config, lp, cycle - rec_first, 0)
+                _record(tracker, state, system, n_step, config, observe, cycle - rec_first, 0)
             for end in _boundaries(n_step, chunk, record, rec_phases):
                 if end <= offset:
                     continue
@@ -431,7 +455,7 @@ def _run(packings: Packings, config: RunConfig, *, checkpoint, resume, checkpoin
                     bar.update(end - (bar.n - cycle * n_step))
                 if record and offset < n_step and offset in set(rec_off.tolist()):
                     m = int(np.nonzero(rec_off == offset)[0][0])
-                    _record(tracker, state, system, n_step, config, lp, cycle - rec_first, m)
+                    _record(tracker, state, system, n_step, config, observe, cycle - rec_first, m)
                 if stop["signal"] is not None:
                     save(cycle, offset)
                     raise Interrupted(f"stopped by signal {stop['signal']} in cycle "
@@ -447,9 +471,10 @@ def _run(packings: Packings, config: RunConfig, *, checkpoint, resume, checkpoin
             tracker.strobe[:, cycle + 1] = np.asarray(system.L[:, None, None] * state.s)
             tracker.energy_flow[:, cycle] = np.asarray(acc.sum_diag)
             tracker.potential[:, cycle + 1] = np.asarray(_energy_jit(state, system))
+            tracker.kinetic[:, cycle + 1] = np.asarray(observe(state)[3][:, 2])
             if measure:
                 # close the loop: the end state is the start of the next period
-                _, contact, fresh = _observe_jit(state, system, n_step, config.k, lp)
+                _, contact, fresh, diag = observe(state)
                 prev = P.carry_over(state.pairs, fresh, acc.prev_contact, N, fill=False)
                 toggles = P.carry_over(state.pairs, fresh, acc.toggles, N, fill=0)
                 state = state._replace(pairs=fresh)
@@ -472,8 +497,8 @@ def _run(packings: Packings, config: RunConfig, *, checkpoint, resume, checkpoin
     return _results(state, acc, tracker, system, config, osc, lp, packings, phash, meta)
 
 
-def _record(tracker, state, system, n_step, config, lp, rec_cycle, m):
-    sigma, contact, fresh = _observe_jit(state, system, n_step, config.k, lp)
+def _record(tracker, state, system, n_step, config, observe, rec_cycle, m):
+    sigma, contact, fresh, _ = observe(state)
     j = rec_cycle * config.record_phases + m
     tracker.traj[:, j] = np.asarray(system.L[:, None, None] * state.s)
     tracker.traj_sigma[:, j] = np.asarray(sigma)
@@ -557,6 +582,7 @@ def _results(state, acc, tracker, system, config, osc, lp, packings, phash, meta
         "energy/dissipated": tracker.energy_flow[..., 1],
         "energy/kinetic_sum": tracker.energy_flow[..., 2],
         "energy/potential": tracker.potential,
+        "energy/kinetic": tracker.kinetic,
         "diameters": packings.diameters, "box_size": packings.box_size,
         "phi": packings.phi, "gamma0": np.asarray(config.gamma0),
     }
@@ -564,7 +590,7 @@ def _results(state, acc, tracker, system, config, osc, lp, packings, phash, meta
     attrs = {
         "omega": config.omega, "dt": config.dt, "dt_eff": osc.dt_eff,
         "steps_per_cycle": n_step, "cycles": config.cycles, "K": K,
-        "dynamics": config.dynamics, "scheme": "euler-fractional (SPEC §2)",
+        "dynamics": config.dynamics, "scheme": SCHEMES.get(config.dynamics, config.dynamics),
         "k": config.k, "zeta": config.zeta, "d_c": config.d_c, "m_max": config.m_max,
         "skin": config.skin, "pair_capacity": lp.capacity, "record_cycles": config.record_cycles,
         "record_phases": config.record_phases, "packing_hash": phash,
