@@ -56,7 +56,7 @@ def run(args) -> int:
         lm, le = ensemble_mean(d["G_loss"][sel])
         print(f"{g:8.0e} {float(gm):10.5f} ± {float(ge):.5f} {float(lm):10.5f} ± {float(le):.5f}"
               f" {np.mean(d['absorbing'][sel]):10.2f} {np.mean(d['N_cc'][sel]):6.1f}")
-    if lin is not None:
+    if lin is not None:  # the exact small-amplitude limit the dynamics must approach
         print(f"{'linear':>8} {np.mean(lin[0]):10.5f}{'':10} {np.mean(lin[1]):10.5f}   "
               "(exact linear response, steady state)")
     print(f"\nfiles: {out / 'packings.h5'}, {out / 'run.h5'}")
@@ -64,12 +64,8 @@ def run(args) -> int:
 
 
 def _linear(pk, omega):
-    """Steady linear-response G', G'' per sample, if the linear module is present."""
-    try:
-        from jamshear.analysis import linear
-    except ImportError:
-        return None
-    fn = getattr(linear, "complex_modulus_batch", None)
-    if fn is None:
-        return None
-    return fn(pk, [omega])
+    """Steady linear-response G', G'' per sample (dense Hessian, SPEC §10)."""
+    from jamshear.analysis.linear import complex_modulus_batch
+
+    gp, gpp = complex_modulus_batch(pk, [omega])
+    return gp[:, 0], gpp[:, 0]
