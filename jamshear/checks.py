@@ -15,11 +15,15 @@ class ParameterError(ValueError):
     """A user-supplied parameter is outside its allowed range."""
 
 
+def _num(x) -> str:
+    return str(x) if isinstance(x, int) else f"{x:g}"
+
+
 def _fmt(lo, hi, lo_open, hi_open):
-    left = "(" if lo_open else "["
-    right = ")" if hi_open else "]"
-    lo_s = "-inf" if lo is None else f"{lo:g}"
-    hi_s = "inf" if hi is None else f"{hi:g}"
+    left = "(" if lo_open or lo is None else "["
+    right = ")" if hi_open or hi is None else "]"
+    lo_s = "-inf" if lo is None else _num(lo)
+    hi_s = "inf" if hi is None else _num(hi)
     return f"{left}{lo_s}, {hi_s}{right}"
 
 
@@ -47,7 +51,8 @@ def check_range(name: str, value, lo=None, hi=None, *, lo_open=False, hi_open=Fa
 def check_n_particles(n) -> int:
     n = check_range("N", n, 2, None, integer=True)
     if n % 2:
-        raise ParameterError(f"N={n} must be even (half large, half small disks)")
+        raise ParameterError(f"N={n} must be an even integer in [2, inf) "
+                             "(half large, half small disks)")
     return n
 
 

@@ -3,7 +3,9 @@
 Each subcommand lives in ``jamshear/commands/<name>.py`` with ``register(subparsers)``
 (building its parser, light imports only) and ``run(args)`` (the work). User errors
 (:class:`~jamshear.checks.ParameterError`, :class:`~jamshear.io.FileFormatError`) print a
-one-line message and exit with status 2; ``--debug`` shows the traceback instead.
+one-line message and exit with status 2; a refused read/write (full disk) exits 1, a run
+that blew up exits 3, SIGINT/SIGTERM exit 128 + the signal number, always with one line
+and no traceback; ``--debug`` shows the traceback instead (docs/robustness.md).
 """
 
 from __future__ import annotations
@@ -43,12 +45,36 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+EXIT_USAGE = 2  # bad parameters or input files (also argparse's own errors)
+EXIT_IO = 1  # the operating system refused a read or write (full disk, permissions)
+EXIT_FAULT = 3  # the run itself failed (NaN/inf); the last good checkpoint is kept
+
+
+def _terminate(signum, _frame):
+    # SIGTERM outside the run loop behaves like Ctrl-C, so that atomic writes in
+    # progress remove their temporary files (the run loop installs its own handler).
+    raise KeyboardInterrupt(signum)
+
+
 def main(argv=None) -> int:
+    """Run one subcommand; returns the exit status (0 success, 1 I/O error, 2 bad input,
+    3 run fault, 128 + signal number when interrupted)."""
+    import signal
+
     parser = build_parser()
     args = parser.parse_args(argv)
     from jamshear.checks import ParameterError
     from jamshear.io import FileFormatError
 
+    def fail(msg: str, status: int) -> int:
+        msg = " ".join(msg.split())  # one line, whatever a library put in its message
+        print(f"jamshear {args.command}: {msg}", file=sys.stderr)
+        return status
+
+    try:
+        old_term = signal.signal(signal.SIGTERM, _terminate)
+    except ValueError:  # not the main thread
+        old_term = None
     try:
         import jax
 
@@ -59,11 +85,36 @@ def main(argv=None) -> int:
     except (ParameterError, FileFormatError) as e:
         if args.debug:
             raise
-        print(f"jamshear {args.command}: error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"jamshear {args.command}: interrupted", file=sys.stderr)
-        return 130
+        return fail(f"error: {e}", EXIT_USAGE)
+    except KeyboardInterrupt as e:
+        if args.debug:
+            raise
+        signum = e.args[0] if e.args and isinstance(e.args[0], int) else signal.SIGINT
+        return fail(f"interrupted by signal {int(signum)}", 128 + int(signum))
+    except OSError as e:
+        if args.debug:
+            raise
+        return fail(f"error: {e}", EXIT_IO)
+    except Exception as e:
+        from jamshear.run import Interrupted, RunFault
+
+        if args.debug or not isinstance(e, (Interrupted, RunFault)):
+            raise
+        if isinstance(e, RunFault):
+            return fail(f"error: {e}", EXIT_FAULT)
+        signum = getattr(e, "signum", None) or _signal_in(str(e)) or signal.SIGINT
+        return fail(str(e), 128 + int(signum))
+    finally:
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
+
+
+def _signal_in(message: str):
+    """The signal number in run.Interrupted's message ("stopped by signal 15 ...")."""
+    import re
+
+    m = re.search(r"signal (\d+)", message)
+    return int(m.group(1)) if m else None
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -4,7 +4,8 @@ Every file jamshear writes goes to a temporary file in the target directory, is 
 and fsync-ed, and is then renamed over the target (``os.replace`` is atomic on POSIX):
 a crash or a full disk never leaves a half-written file at the target and never destroys
 the previous version. Every file carries ``schema_version`` and ``kind`` attributes,
-checked on reading.
+checked on reading, and (files up to 1 GiB of data) every numeric array a Fletcher-32
+checksum, so a damaged file fails to read instead of giving wrong numbers.
 """
 
 from __future__ import annotations
@@ -44,6 +45,8 @@ def atomic_path(path: str | os.PathLike):
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
     try:
+        # mkstemp makes the file 0600; the target gets the usual mode (0666 & ~umask).
+        os.chmod(tmp, 0o666 & ~_umask())
         yield Path(tmp)
         with open(tmp, "rb+") as f:
             os.fsync(f.fileno())
@@ -52,10 +55,26 @@ def atomic_path(path: str | os.PathLike):
             dfd = os.open(path.parent, os.O_RDONLY)
             os.fsync(dfd)
             os.close(dfd)
-    except BaseException:
+    except BaseException as e:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
+        if isinstance(e, OSError) and not str(e).startswith("cannot write"):
+            raise OSError(e.errno, f"cannot write {str(path)!r}: "
+                          f"{e.strerror or e}") from e  # name the target, keep errno
         raise
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def stale_temporaries(path) -> list[Path]:
+    """Temporary files :func:`atomic_path` left next to ``path`` (only a process killed
+    with SIGKILL, or a machine crash, leaves them; the target itself is always whole)."""
+    path = Path(path)
+    return sorted(path.parent.glob(f".{path.name}.*.tmp"))
 
 
 def _set_attrs(obj, attrs: dict[str, Any]) -> None:
@@ -69,22 +88,52 @@ def _set_attrs(obj, attrs: dict[str, Any]) -> None:
         obj.attrs[key] = val
 
 
+IN_MEMORY_LIMIT = 1 << 30  # bytes of data up to which a file is built in memory first
+
+
 def write_h5(
     path, datasets: dict[str, np.ndarray], attrs: dict[str, Any], kind: str,
     units: dict[str, str] | None = None,
 ) -> None:
-    """Atomically write ``datasets`` (names may contain ``/`` groups) and ``attrs``."""
+    """Atomically write ``datasets`` (names may contain ``/`` groups) and ``attrs``.
+
+    Files with up to :data:`IN_MEMORY_LIMIT` bytes of data are built in memory with a
+    Fletcher-32 checksum on every array (a damaged block then fails to read instead of
+    giving wrong numbers) and written out by plain file I/O: HDF5 itself never meets a
+    full disk, which for chunked datasets can crash the process (h5py 3, observed).
+    Larger files are written directly, unchunked, without checksums. A failed write
+    raises ``OSError`` naming ``path``; no partial file or temporary is left behind."""
     units = units or {}
-    with atomic_path(path) as tmp:
-        with h5py.File(tmp, "w") as f:
+    arrays = {name: np.asarray(arr) for name, arr in datasets.items()}
+    in_memory = sum(a.nbytes for a in arrays.values()) <= IN_MEMORY_LIMIT
+
+    def fill(target):
+        with h5py.File(target, "w") as f:
             f.attrs["kind"] = kind
             f.attrs["schema_version"] = SCHEMA_VERSION
             f.attrs["jamshear_version"] = _version()
             _set_attrs(f, attrs)
-            for name, arr in datasets.items():
-                ds = f.create_dataset(name, data=np.asarray(arr))
+            for name, arr in arrays.items():
+                checked = in_memory and arr.ndim > 0 and arr.size > 0 and arr.dtype.kind in "biuf"
+                ds = f.create_dataset(name, data=arr, fletcher32=checked)
                 if name in units:
                     ds.attrs["units"] = units[name]
+
+    with atomic_path(path) as tmp:
+        if in_memory:
+            import io as io_
+
+            buf = io_.BytesIO()
+            fill(buf)
+            with open(tmp, "wb") as out:
+                out.write(buf.getbuffer())
+        else:
+            try:
+                fill(tmp)
+            except (OSError, RuntimeError) as e:
+                code = getattr(e, "errno", None) or 5  # EIO
+                raise OSError(code, f"cannot write {str(path)!r}: {os.strerror(code)}") from None
+        # (an OSError of the plain write is renamed by atomic_path)
 
 
 def open_h5(path, kind: str | None = None, mode: str = "r") -> h5py.File:
@@ -95,18 +144,25 @@ def open_h5(path, kind: str | None = None, mode: str = "r") -> h5py.File:
         raise FileFormatError(f"file not found: {str(path)!r}")
     try:
         f = h5py.File(path, mode)
-    except OSError as e:
+    except (OSError, RuntimeError, ValueError) as e:
         raise FileFormatError(
             f"cannot read {str(path)!r} as HDF5 (truncated or corrupt?): {e}"
         ) from None
     try:
-        got_kind = f.attrs.get("kind")
-        version = f.attrs.get("schema_version")
+        try:
+            got_kind = f.attrs.get("kind")
+            version = f.attrs.get("schema_version")
+        except (OSError, RuntimeError, KeyError) as e:
+            raise FileFormatError(f"cannot read the attributes of {str(path)!r} "
+                                  f"(truncated or corrupt?): {e}") from None
+        if isinstance(got_kind, bytes):
+            got_kind = got_kind.decode()
         if version is None or got_kind is None:
             raise FileFormatError(f"{str(path)!r} is not a jamshear file (no schema_version)")
-        if int(version) != SCHEMA_VERSION:
+        if not isinstance(version, (int, np.integer)) or int(version) != SCHEMA_VERSION:
+            shown = version.item() if isinstance(version, np.generic) else version
             raise FileFormatError(
-                f"{str(path)!r} has schema_version={int(version)}, this jamshear reads "
+                f"{str(path)!r} has schema_version={shown!r}, this jamshear reads "
                 f"version {SCHEMA_VERSION}"
             )
         if kind is not None and str(got_kind) != kind:
@@ -185,10 +241,20 @@ def read_packings(path) -> tuple[Packings, dict[str, Any]]:
             pk = Packings(*(np.asarray(f[name][()], dtype=np.float64) for name in Packings._fields))
         except KeyError as e:
             raise FileFormatError(f"{str(path)!r} lacks dataset {e}") from None
+        except (OSError, RuntimeError, ValueError, TypeError) as e:  # damaged data blocks
+            raise FileFormatError(f"cannot read the datasets of {str(path)!r} "
+                                  f"(truncated or corrupt?): {e}") from None
         attrs = read_attrs(f)
     s, n, d = pk.positions.shape if pk.positions.ndim == 3 else (0, 0, 0)
-    if pk.positions.ndim != 3 or d != 2 or pk.diameters.shape != (s, n) or pk.box_size.shape != (s,):
+    if (pk.positions.ndim != 3 or d != 2 or pk.diameters.shape != (s, n)
+            or pk.box_size.shape != (s,) or pk.phi.shape != (s,)):
         raise FileFormatError(f"{str(path)!r}: inconsistent dataset shapes")
+    if s == 0 or n == 0:
+        raise FileFormatError(f"{str(path)!r} holds no packing (S={s}, N={n})")
+    if not all(np.all(np.isfinite(a)) for a in pk):
+        raise FileFormatError(f"{str(path)!r} holds non-finite positions, diameters or boxes")
+    if np.any(pk.diameters <= 0) or np.any(pk.box_size <= 0):
+        raise FileFormatError(f"{str(path)!r} holds non-positive diameters or box sizes")
     return pk, attrs
 
 
@@ -203,9 +269,14 @@ def packing_hash(packings: Packings) -> str:
 # ---------------------------------------------------------------- checkpoints
 
 
+CHECKPOINT_KIND = "checkpoint"
+
+
 def save_checkpoint(path, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
-    """Atomically write a checkpoint (``.npz`` of arrays plus a JSON ``meta`` entry)."""
+    """Atomically write a checkpoint (``.npz`` of arrays plus a JSON ``meta`` entry that
+    also carries ``kind="checkpoint"`` and ``schema_version``, checked on loading)."""
     payload = {k: np.asarray(v) for k, v in arrays.items()}
+    meta = {**meta, "kind": CHECKPOINT_KIND, "schema_version": SCHEMA_VERSION}
     payload["__meta__"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as f:
@@ -216,12 +287,24 @@ def load_checkpoint(path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     path = Path(path)
     if not path.exists():
         raise FileFormatError(f"checkpoint not found: {str(path)!r}")
+    import zipfile
+
+    if path.is_file() and not zipfile.is_zipfile(path):
+        raise FileFormatError(f"{str(path)!r} is not a jamshear checkpoint (not an .npz "
+                              "archive; truncated?)")
     try:
-        with np.load(path) as z:
+        with np.load(path, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
-    except Exception as e:  # zipfile / pickle / OS errors: all mean unusable
-        raise FileFormatError(f"cannot read checkpoint {str(path)!r}: {e}") from None
-    meta = json.loads(arrays.pop("__meta__").tobytes().decode())
+        meta = json.loads(arrays.pop("__meta__").tobytes().decode())
+    except Exception as e:  # zipfile / JSON / OS errors, no meta: all mean unusable
+        raise FileFormatError(f"cannot read checkpoint {str(path)!r} "
+                              f"(truncated or corrupt?): {e!r}") from None
+    if not isinstance(meta, dict) or meta.get("kind") != CHECKPOINT_KIND:
+        raise FileFormatError(f"{str(path)!r} is not a jamshear checkpoint")
+    if meta.get("schema_version") != SCHEMA_VERSION:
+        raise FileFormatError(
+            f"checkpoint {str(path)!r} has schema_version={meta.get('schema_version')}, "
+            f"this jamshear reads version {SCHEMA_VERSION}")
     return arrays, meta
 
 

@@ -35,7 +35,12 @@ def run(args) -> int:
     import numpy as np
 
     from jamshear import __version__, packing
+    from jamshear.checks import check_range
+    from jamshear.commands.common import check_output_path
     from jamshear.io import write_packings
+
+    check_range("seed", args.seed, 0, 2**63 - 1, integer=True)
+    check_output_path(args.out, "--out")
 
     bar = []
     progress = None

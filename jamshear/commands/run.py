@@ -48,10 +48,13 @@ def run(args) -> int:
     from jamshear import __version__
     from jamshear import run as R
     from jamshear.checks import check_range
-    from jamshear.commands.common import parse_samples
-    from jamshear.io import read_packings
+    from jamshear.checks import ParameterError
+    from jamshear.commands.common import (check_output_path, parse_samples,
+                                          remove_stale_temporaries)
+    from jamshear.io import load_checkpoint, packing_hash, read_packings
 
     check_range("checkpoint_interval", args.checkpoint_interval, 0.0, None)
+    out = check_output_path(args.out, "--out")
     pk, pattrs = read_packings(args.packings)
     idx = parse_samples(args.samples, pk.n_samples)
     pk = pk.select(idx)
@@ -60,18 +63,34 @@ def run(args) -> int:
         K=args.K, record_cycles=args.record_cycles, record_phases=args.record_phases,
         skin=args.skin, chunk_steps=args.chunk_steps,
     )
-    ckpt = Path(args.checkpoint or (str(args.out) + ".ckpt"))
+    ckpt = check_output_path(args.checkpoint or (str(out) + ".ckpt"), "--checkpoint")
+    if ckpt.resolve() == out.resolve():
+        raise ParameterError(f"--checkpoint={str(ckpt)!r} must differ from --out")
     resume = args.resume
     if resume and not ckpt.exists():
         print(f"no checkpoint at {ckpt}: starting from the beginning")
         resume = False
+    if resume:  # refuse a foreign checkpoint before any compilation, naming both files
+        _, cmeta = load_checkpoint(ckpt)
+        if cmeta.get("packing_hash") != packing_hash(pk):
+            raise ParameterError(
+                f"--resume: checkpoint {str(ckpt)!r} was made from other packings than "
+                f"{str(args.packings)!r} (samples {args.samples or 'all'}); packing hash "
+                f"{str(cmeta.get('packing_hash'))[:12]}… ≠ {packing_hash(pk)[:12]}…")
     meta = {"packings": str(args.packings), "samples_selected": idx, "version": __version__}
-    result = R.run(pk, cfg, checkpoint=ckpt, resume=resume,
-                   checkpoint_interval=args.checkpoint_interval, progress=not args.quiet,
-                   meta=meta)
-    R.write_run(args.out, result)
+    try:
+        result = R.run(pk, cfg, checkpoint=ckpt, resume=resume,
+                       checkpoint_interval=args.checkpoint_interval, progress=not args.quiet,
+                       meta=meta)
+    except ParameterError as e:
+        if resume and str(e).startswith("resume:"):
+            raise ParameterError(f"--resume from {str(ckpt)!r}: {e}") from None
+        raise
+    R.write_run(out, result)
     if ckpt.exists():
         os.unlink(ckpt)
+    remove_stale_temporaries(ckpt)  # left only by a writer killed with SIGKILL
+    remove_stale_temporaries(out)
     d = result["data"]
     print(f"{'sample':>6} {'phi':>7} {'gamma0':>9} {'G_storage':>11} {'G_loss':>11} "
           f"{'dr':>10} {'state':>9} {'N_cc':>5}")
