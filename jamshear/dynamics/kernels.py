@@ -1,0 +1,106 @@
+"""A faster pair pass for the overdamped step (drop-in for
+:func:`jamshear.dynamics.overdamped.pair_pass`; measured in ``benchmarks/bench_step.py``).
+
+Same physics, same outputs: for every listed pair ``i < j`` the Lees–Edwards separation
+(:func:`jamshear.space.minimum_image`: ``Δs_y ← Δs_y − round Δs_y``,
+``u = Δs_x + γ Δs_y``, ``u ← u − round u``, ``r_ij = L (u, Δs_y)``), the harmonic force
+``f_ij = k (d_ij − r) r_ij / r`` on ``i`` (``−f_ij`` on ``j``) for ``r < d_ij``, and the
+stress ``σ = (1/L²) Σ_{i<j} x_ij y_ij U'(r)/r = −(1/L²) Σ f_x y`` (paper Eq. 6).
+
+What makes it faster on CPU (XLA), measured at N = 1000 (see benchmarks/README.md):
+
+* per-component gathers from flat ``(N,)`` arrays of ``s_x``, ``s_y`` instead of
+  ``take_along_axis`` on ``(N, 2)`` (a generic gather with batch dimensions);
+* the pair separation and the pair force travel as one complex number each
+  (``Δs_x + iΔs_y``, ``f_x + i f_y``): one scatter-add per side instead of two, and
+  ``lax.optimization_barrier`` at those two points keeps XLA from re-computing the
+  minimum image in every consumer;
+* gathers and scatters promise in-bounds indices (all list slots, padding included,
+  point at particles ``0..N−1``) and the ``i`` side declares its indices sorted;
+* a batch is processed one sample at a time (``lax.map``): each sample's pair data stay
+  in cache, which measures faster than one flattened system once ``B·P`` exceeds the
+  cache (2× slower per sample at B = 8 on the benchmark machine).
+
+The contact test and the force are evaluated exactly as in the plain path
+(``r = sqrt(r²)``, ``δ = d_ij − r``, in contact iff ``δ > 0``); only the summation
+order of the per-particle forces differs (round-off, ≤ 1e-13 relative, tested in
+``tests/test_kernels.py``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax.numpy as jnp
+from jax import lax
+
+from jamshear.pairs import PairList
+
+Array = jnp.ndarray
+
+_IN_BOUNDS = lax.GatherScatterMode.PROMISE_IN_BOUNDS
+_GATHER = lax.GatherDimensionNumbers(offset_dims=(), collapsed_slice_dims=(0,),
+                                     start_index_map=(0,))
+_SCATTER = lax.ScatterDimensionNumbers(update_window_dims=(), inserted_window_dims=(0,),
+                                       scatter_dims_to_operand_dims=(0,))
+
+
+def _take(x, idx, sorted_: bool = False):
+    """``x[idx]`` for 1-D ``x`` and in-range ``idx (P,)``."""
+    return lax.gather(x, idx[:, None], _GATHER, (1,), indices_are_sorted=sorted_,
+                      mode=_IN_BOUNDS)
+
+
+def _add_at(n: int, idx, values, sorted_: bool = False):
+    """``zeros(n).at[idx].add(values)`` for in-range ``idx (P,)``."""
+    out = jnp.zeros((n,), values.dtype)
+    return lax.scatter_add(out, idx[:, None], values, _SCATTER, indices_are_sorted=sorted_,
+                           mode=_IN_BOUNDS)
+
+
+def _pair_pass_one(s, i, j, mask, dij, L, gamma, k):
+    """One sample: ``s (N, 2)``, pair arrays ``(P,)``, scalars ``L, γ, k``."""
+    n = s.shape[0]
+    sx, sy = s[:, 0], s[:, 1]
+    ds = lax.complex(_take(sx, i, True) - _take(sx, j), _take(sy, i, True) - _take(sy, j))
+    ds = lax.optimization_barrier(ds)
+    dsy = ds.imag - jnp.round(ds.imag)
+    u = ds.real + gamma * dsy
+    u = u - jnp.round(u)
+    dx, dy = L * u, L * dsy
+    r = jnp.sqrt(jnp.where(mask, dx * dx + dy * dy, 1.0))
+    overlap = dij - r
+    contact = mask & (overlap > 0)
+    coef = jnp.where(contact, k * overlap / r, 0.0)  # −U'(r)/r
+    f = lax.optimization_barrier(lax.complex(coef * dx, coef * dy))
+    sigma = -jnp.sum(f.real * dy) / L**2
+    force = _add_at(n, i, f, True) - _add_at(n, j, f)
+    return jnp.stack([force.real, force.imag], axis=-1), sigma, contact
+
+
+def pair_pass(s, pairs: PairList, L, gamma, k):
+    """Forces, stress and contacts in one pass over the half pair list.
+
+    Args:
+      s: fractional positions ``(..., N, 2)`` (unwrapped).
+      pairs: :class:`~jamshear.pairs.PairList` with pair arrays ``(..., P)``.
+      L, gamma, k: box side [d0], strain, spring constant [k]; shape ``(...)`` or
+        scalars.
+    Returns:
+      ``(F (..., N, 2)`` lab-frame forces [k d0], ``σ (...)`` shear stress [k],
+      ``contact (..., P)`` bool``)`` — as :func:`jamshear.dynamics.overdamped.pair_pass`.
+    """
+    s = jnp.asarray(s)
+    batch = s.shape[:-2]
+    n, p = s.shape[-2], pairs.i.shape[-1]
+    nb = math.prod(batch)
+    per_sample = [jnp.broadcast_to(jnp.asarray(x, s.dtype), batch).reshape(nb)
+                  for x in (L, gamma, k)]
+    args = (s.reshape(nb, n, 2), pairs.i.reshape(nb, p), pairs.j.reshape(nb, p),
+            pairs.mask.reshape(nb, p), pairs.dij.reshape(nb, p), *per_sample)
+    if nb == 1:
+        force, sigma, contact = _pair_pass_one(*(a[0] for a in args))
+    else:
+        force, sigma, contact = lax.map(lambda a: _pair_pass_one(*a), args)
+    return (force.reshape(batch + (n, 2)), sigma.reshape(batch),
+            contact.reshape(batch + (p,)))

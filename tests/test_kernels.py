@@ -1,0 +1,128 @@
+"""The fast pair pass (jamshear.dynamics.kernels) against the plain path
+(jamshear.dynamics.overdamped.pair_pass, built on jamshear.energy)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jamshear import pairs as P
+from jamshear.dynamics import kernels as K
+from jamshear.dynamics import overdamped as OD
+
+# Only the order of the per-particle force sums differs from the plain path: round-off
+# of a sum of ~10 terms, relative to the largest force.
+KERNEL_REL = 1e-13
+
+SKIN = 0.3
+CAP = 512  # pair slots per sample: > the ~4 list pairs per particle of n ≤ 96, so padding
+
+
+def _packing(seed, n, phi, gamma):
+    """Random (overlapping) bidisperse disks in a sheared box, fractional coordinates
+    partly outside [0, 1) (the dynamics never wraps s), with its half pair list."""
+    rng = np.random.default_rng(seed)
+    d = np.concatenate([np.ones(n // 2), np.full(n // 2, 1 / 1.4)])
+    L = np.sqrt(np.sum(np.pi * d**2 / 4) / phi)
+    s = rng.uniform(-1.0, 2.0, (n, 2))
+    pl = P.build(jnp.asarray(s), jnp.asarray(d), L, gamma, float(d.max()) + SKIN, CAP)
+    assert not bool(pl.overflow)
+    return s, d, L, pl
+
+
+def _batch(seeds, n=96, phi=0.9, gammas=(0.31, -0.45, 0.0, 0.12)):
+    out = [_packing(sd, n, phi, g) for sd, g in zip(seeds, gammas)]
+    s = np.stack([o[0] for o in out])
+    d = np.stack([o[1] for o in out])
+    L = np.array([o[2] for o in out])
+    g = np.array(gammas[: len(seeds)])
+    pl = P.build(jnp.asarray(s), jnp.asarray(d), jnp.asarray(L), jnp.asarray(g),
+                 float(d.max()) + SKIN, CAP)
+    assert not bool(jnp.any(pl.overflow))
+    return jnp.asarray(s), pl, jnp.asarray(L), jnp.asarray(g)
+
+
+def _compare(s, pl, L, g, k):
+    F0, sig0, c0 = OD.pair_pass(s, pl, L, g, k)
+    F1, sig1, c1 = jax.jit(K.pair_pass)(s, pl, L, g, k)
+    assert F1.shape == F0.shape and sig1.shape == sig0.shape and c1.shape == c0.shape
+    assert F1.dtype == jnp.float64
+    np.testing.assert_array_equal(np.asarray(c1), np.asarray(c0))
+    scale = np.max(np.abs(np.asarray(F0)))
+    assert scale > 1e-3  # overlapping packings: the comparison is not vacuous
+    assert np.max(np.abs(np.asarray(F1 - F0))) <= KERNEL_REL * scale
+    np.testing.assert_allclose(np.asarray(sig1), np.asarray(sig0), rtol=KERNEL_REL, atol=0)
+    return c0
+
+
+def test_unbatched_sheared_packing_with_padding_and_boundary_pairs():
+    s, d, L, pl = _packing(0, 96, 0.9, 0.37)
+    n = s.shape[0]
+    assert not bool(jnp.all(pl.mask))  # padding slots present
+    ds = np.asarray(s[pl.i] - s[pl.j])[np.asarray(pl.mask)]
+    assert np.any(np.abs(ds) > 0.5)  # pairs that are neighbours only through an image
+    contact = _compare(jnp.asarray(s), pl, L, 0.37, 1.7)
+    assert not np.any(np.asarray(contact)[~np.asarray(pl.mask)])
+    assert np.all(np.asarray(pl.i)[~np.asarray(pl.mask)] == n - 1)
+    assert 0 < int(np.sum(contact)) < int(pl.count)
+
+
+@pytest.mark.parametrize("nb", [1, 3])
+def test_batched_per_sample_box_strain_and_k(nb):
+    s, pl, L, g = _batch(list(range(10, 10 + nb)))
+    k = jnp.linspace(0.5, 2.0, nb)
+    _compare(s, pl, L, g, k)
+
+
+def test_two_batch_axes_and_scalar_parameters():
+    s, pl, L, g = _batch([3, 4, 5, 6])
+    shape2 = (2, 2)
+    s2 = s.reshape(shape2 + s.shape[1:])
+    pl2 = jax.tree_util.tree_map(lambda x: x.reshape(shape2 + x.shape[1:]), pl)
+    _compare(s2, pl2, L.reshape(shape2), g.reshape(shape2), 1.0)
+    # one strain for all samples, given as a Python scalar
+    _compare(s, pl, L, 0.2, 1.0)
+
+
+def test_forces_are_the_negative_gradient_of_the_energy():
+    """Independent of the plain path: F = −∂U/∂r, with ∂U/∂s = Bᵀ ∂U/∂r."""
+    from jamshear import energy as E
+
+    s, d, L, pl = _packing(7, 96, 0.92, -0.21)
+    s = jnp.asarray(s)
+    gamma = -0.21
+    grad_s = jax.grad(lambda x: E.energy(x, pl, L, gamma, 1.0))(s)
+    # ∂U/∂r = B⁻ᵀ ∂U/∂s with B = L [[1, γ], [0, 1]]
+    gx = grad_s[:, 0] / L
+    gy = (grad_s[:, 1] - gamma * grad_s[:, 0]) / L
+    F, _, _ = K.pair_pass(s, pl, L, gamma, 1.0)
+    scale = float(jnp.max(jnp.abs(F)))
+    assert float(jnp.max(jnp.abs(F + jnp.stack([gx, gy], -1)))) <= 1e-12 * scale
+
+
+def test_stepper_with_kernel_matches_plain_stepper(monkeypatch):
+    """The one-line wiring (overdamped.pair_pass → kernels.pair_pass) leaves a
+    batched trajectory unchanged to round-off, rebuilds included."""
+    s, pl, L, g = _batch([21, 22], phi=0.88)
+    nb = s.shape[0]
+    d = jnp.asarray(np.broadcast_to(np.concatenate([np.ones(48), np.full(48, 1 / 1.4)]),
+                                    (nb, 96)))
+    system = OD.System(L, d, jnp.array([0.3, 0.05]), jnp.ones(nb), jnp.ones(nb))
+    lp = OD.ListParams(1.0, 0.1, CAP)
+
+    def trajectory():
+        st = OD.overdamped(40, 0.05, lp)
+        state = st.init(s, system)
+
+        def body(_, c):
+            state, rebuilt = c
+            state, aux, _ = st.step(state, system)
+            return state, rebuilt + aux.rebuilt
+
+        return jax.jit(lambda x: jax.lax.fori_loop(0, 30, body, (x, 0)))(state)
+
+    s0, rebuilt0 = trajectory()
+    monkeypatch.setattr(OD, "pair_pass", K.pair_pass)
+    s1, rebuilt1 = trajectory()
+    assert int(rebuilt0) >= 1 and int(rebuilt1) == int(rebuilt0)
+    assert float(jnp.max(jnp.abs(s1.s - s0.s))) <= 1e-12
