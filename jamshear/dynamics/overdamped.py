@@ -20,6 +20,7 @@ import jax.numpy as jnp
 
 from jamshear import energy as E
 from jamshear import pairs as P
+from jamshear.dynamics import kernels
 
 Array = jnp.ndarray
 
@@ -64,7 +65,9 @@ class Stepper(NamedTuple):
 
 
 def pair_pass(s, pairs: P.PairList, L, gamma, k):
-    """Forces, stress and contacts in one pass over the pairs.
+    """Forces, stress and contacts in one pass over the pairs (the plain reference path;
+    the stepper uses the equal but faster :func:`jamshear.dynamics.kernels.pair_pass`,
+    checked against this one in tests/test_kernels.py).
 
     Returns ``(F (B, N, 2) lab-frame forces, σ (B,), contact (B, P))``.
     """
@@ -128,7 +131,7 @@ def overdamped(n_step: int, dt_eff: float, lp: ListParams) -> Stepper:
         gamma = system.gamma0 * jnp.sin(theta)
         pairs, per_pair, rebuilt = maybe_rebuild(state.pairs, state.s, system, gamma, lp,
                                                  per_pair)
-        force, sigma, contact = pair_pass(state.s, pairs, system.L, gamma, system.k)
+        force, sigma, contact = kernels.pair_pass(state.s, pairs, system.L, gamma, system.k)
         v = E.fractional_velocity(force, system.L, gamma, system.zeta)
         s = state.s + dt_eff * v
         new = OverdampedState(s, pairs, state.step + 1)
