@@ -616,4 +616,9 @@ def write_run(path, result: dict[str, Any]) -> None:
     """Write a :func:`run` result atomically as a ``kind="run"`` HDF5 file."""
     from jamshear.io import write_h5
 
-    write_h5(path, result["data"], result["attrs"], kind="run", units=RUN_UNITS)
+    units = dict(RUN_UNITS)
+    if result["attrs"].get("protocol") == "aqs":
+        from jamshear.aqs import AQS_UNITS
+
+        units.update(AQS_UNITS)
+    write_h5(path, result["data"], result["attrs"], kind="run", units=units)

@@ -55,13 +55,17 @@ class Lissajous(NamedTuple):
 
 
 def chebyshev(G_storage_n, G_loss_n, omega) -> Chebyshev:
-    """``e_n, v_n`` (odd n) from ``G'_n, G''_n (..., K)`` (K axis: n = 1..K), ω ``(...)``."""
+    """``e_n, v_n`` (odd n) from ``G'_n, G''_n (..., K)`` (K axis: n = 1..K), ω ``(...)``.
+
+    ``v_n`` is a viscosity (G''_n/ω) and is undefined in the quasi-static limit: it is
+    NaN where ω ≤ 0 (AQS run files have ω = 0)."""
     gs = jnp.asarray(G_storage_n)
     K = gs.shape[-1]
     n = jnp.arange(1, K + 1, 2)
     sign = jnp.where(((n - 1) // 2) % 2 == 0, 1.0, -1.0)
     e = gs[..., n - 1] * sign
-    v = jnp.asarray(G_loss_n)[..., n - 1] / jnp.asarray(omega)[..., None]
+    w = jnp.asarray(omega, jnp.result_type(float))[..., None]
+    v = jnp.where(w > 0, jnp.asarray(G_loss_n)[..., n - 1] / jnp.where(w > 0, w, 1.0), jnp.nan)
     return Chebyshev(n, e, v)
 
 
