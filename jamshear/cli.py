@@ -22,6 +22,8 @@ COMMANDS = (
     "merge",
     "linear",
     "analyze",
+    "reproduce",
+    "export",
 )
 
 

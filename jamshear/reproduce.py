@@ -1,0 +1,502 @@
+"""Reproduce the paper's figures: recipes, cached runs, figures and ``report.md``.
+
+``reproduce(scale, out)`` plans the runs a recipe needs (:func:`plan`), prints their
+estimated cost, runs what is missing (each run is one batched :func:`jamshear.run.run`
+call mixing φ and γ0 per sample, cached as ``out/runs/<name>.h5`` and resumed from
+``out/runs/<name>.ckpt`` after an interruption), then draws every figure with
+:mod:`jamshear.plot` (``out/<figure>.png``) and writes ``out/report.md`` with the numbers
+behind each figure and the parameters. A cached run is reused when its stored job key
+(recipe parameters of that run and the packing hash) matches; packings are cached as
+``out/packings_N<N>.h5``.
+
+Scales (docs/reproduce.md):
+
+* ``tiny``: N = 64, 2 samples, ω = 0.05, 3 cycles — the whole set in a minute or two
+  (tests, CI, notebooks). Physics is only indicative (finite size, short n_c).
+* ``quick``: N = 256, 4 samples, ω = 1e-2 (and 1e-3 for the frequency figures),
+  n_c = 20; the yield runs at N = 1000, n_c = 100 (the issue measured that N = 256
+  stays absorbing far above the paper's γ_c). Hours on a 2-core CPU: see the estimate.
+* ``paper``: N = 1000, ω = 1e-4 (1e-3…1e-5 for the frequency figures), n_c = 20 and
+  100 for yielding: a GPU job; only the estimate is printed unless ``yes=True``.
+
+φ_J: ``phi_j="published"`` uses 0.841 (the paper's value); ``"packing"`` estimates φ_J
+per sample by decompressing the lowest-φ packings (:func:`jamshear.packing.estimate_phi_j`,
+all φ share the compression path of one seed) and uses the ensemble mean.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from jamshear.checks import ParameterError
+
+PUBLISHED_PHI_J = 0.841
+PHIS = (0.870, 0.860, 0.850, 0.845)
+# Measured on the shared 2-core CPU (load ~7): cost per particle-step, per step and per
+# recorded phase per particle (the runner's host-side observation), in seconds.
+CPU_COST = {"particle_step": 2.5e-6, "step": 1e-3, "record_particle": 2e-4}
+
+
+@dataclasses.dataclass(frozen=True)
+class Recipe:
+    scale: str
+    N: int
+    samples: int
+    omega: float  # main frequency [1/τ0] (Figs. 1, 2, 3a, 5b and most S figures)
+    gamma0: tuple  # γ0 sweep at the main frequency
+    cycles: int  # n_c of the moduli runs
+    omegas: tuple  # frequency sweep at φ = 0.87 (Figs. 3b, 5a, S11, S12, S14)
+    omega_gamma0: tuple  # γ0 of the frequency sweep: the smallest is the Kelvin–Voigt check
+    omega_cycles: int
+    yield_N: int  # yield runs (Figs. S7, S8, brackets of Figs. 2, S13)
+    yield_samples: int
+    yield_cycles: int
+    yield_gamma0: tuple
+    phis: tuple = PHIS
+    dt: float = 0.05
+    record_phases: int = 64
+    phi_j: str = "published"
+    seed: int = 1
+    aqs_steps: int = 200  # AQS strain steps per cycle (Fig. 3b, ω → 0)
+    underdamped_phis: tuple = (0.870, 0.860)
+    underdamped_gamma0: tuple | None = None  # default: the main γ0 sweep
+
+
+RECIPES = {
+    "tiny": Recipe("tiny", 64, 2, 0.05, (1e-3, 0.02, 0.1), 3, (0.5, 0.2, 0.05),
+                   (1e-7, 0.01, 0.02), 3, 64, 2, 3, (1e-3, 0.02, 0.1),
+                   record_phases=24, aqs_steps=32, underdamped_gamma0=(0.02,)),
+    "quick": Recipe("quick", 256, 4, 1e-2, (1e-3, 3e-3, 0.01, 0.02, 0.04, 0.08, 0.15), 20,
+                    (1e-2, 3e-3, 1e-3), (1e-7, 0.01, 0.02), 10, 1000, 4, 100,
+                    (0.01, 0.02, 0.03, 0.04, 0.05, 0.08, 0.12), phi_j="packing",
+                    underdamped_gamma0=(1e-3, 0.01, 0.02, 0.04)),
+    "paper": Recipe("paper", 1000, 10, 1e-4,
+                    (1e-3, 2e-3, 5e-3, 0.01, 0.02, 0.03, 0.04, 0.05, 0.08, 0.1, 0.15, 0.2), 20,
+                    (1e-3, 1e-4, 1e-5), (1e-7, 0.01, 0.02), 20, 1000, 10, 100,
+                    (0.01, 0.02, 0.03, 0.04, 0.05, 0.06, 0.08, 0.1), record_phases=256,
+                    phi_j="packing", aqs_steps=1000),
+}
+
+# figure -> (job kinds it needs, job kinds it uses when present)
+FIGURES = {
+    "fig1_trajectories": (("sweep",), ()),
+    "fig2_storage": (("sweep",), ("yield",)),
+    "fig3_loss": (("sweep", "omega"), ("aqs",)),
+    "fig4_schematic": ((), ()),
+    "fig5_fourier": (("sweep", "omega"), ()),
+    "figS_moduli_vs_cycles": (("sweep",), ()),
+    "figS_dr_vs_cycles": (("yield",), ()),
+    "figS_dr_vs_gamma0": (("yield",), ()),
+    "figS_stress_strain": (("sweep",), ()),
+    "figS_trajectories_omega": (("omega",), ()),
+    "figS_loss_full": (("sweep",), ("yield",)),
+    "figS_kelvin_voigt": (("omega",), ()),
+    "figS_reconstruction": (("sweep",), ()),
+    "figS_ncc": (("sweep",), ()),
+    "figS_theory_components": (("sweep",), ()),
+    "figS_harmonics": (("sweep",), ()),
+    "figS_underdamped": (("underdamped",), ()),
+}
+
+
+@dataclasses.dataclass
+class Job:
+    """One batched run: every (φ, γ0) group with ``samples`` packings each."""
+
+    kinds: list
+    N: int
+    omega: float
+    cycles: int
+    samples: int
+    groups: list  # [(phi, gamma0)]
+    dynamics: str = "overdamped"
+
+    @property
+    def name(self) -> str:
+        if self.dynamics == "aqs":
+            return f"aqs_N{self.N}_nc{self.cycles}_S{self.samples}"
+        return f"{self.dynamics}_N{self.N}_w{self.omega:g}_nc{self.cycles}_S{self.samples}"
+
+    def key(self, recipe: Recipe) -> dict:
+        return {"N": self.N, "omega": self.omega, "cycles": self.cycles,
+                "samples": self.samples, "dynamics": self.dynamics, "dt": recipe.dt,
+                "groups": [list(g) for g in sorted(self.groups)],
+                "record_phases": recipe.record_phases, "seed": recipe.seed,
+                "aqs_steps": recipe.aqs_steps if self.dynamics == "aqs" else None}
+
+    def steps(self) -> int:
+        from jamshear.protocol import steps_per_cycle
+
+        return self.cycles * steps_per_cycle(self.omega, 0.05)
+
+
+def underdamped_available() -> bool:
+    from jamshear import run as R
+
+    return "underdamped" in getattr(R, "DYNAMICS", {})
+
+
+def aqs_available() -> bool:
+    try:
+        from jamshear.aqs import run_aqs  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def plan(recipe: Recipe) -> list[Job]:
+    """All jobs of a recipe (independent of the figures selected, so caching is too);
+    jobs with equal (N, ω, n_c, samples, dynamics) are merged into one batch."""
+    r = recipe
+    phi0 = max(r.phis)
+    jobs = [Job(["sweep"], r.N, r.omega, r.cycles, r.samples,
+                [(p, g) for p in r.phis for g in r.gamma0])]
+    jobs += [Job(["omega"], r.N, w, r.omega_cycles, r.samples,
+                 [(phi0, g) for g in r.omega_gamma0]) for w in r.omegas]
+    jobs.append(Job(["yield"], r.yield_N, r.omega, r.yield_cycles, r.yield_samples,
+                    [(p, g) for p in r.phis for g in r.yield_gamma0]))
+    if aqs_available():
+        jobs.append(Job(["aqs"], r.N, 0.0, r.omega_cycles, r.samples,
+                        [(phi0, g) for g in r.omega_gamma0 if g >= 1e-3], "aqs"))
+    if underdamped_available():
+        jobs.append(Job(["underdamped"], r.N, r.omega, r.cycles, r.samples,
+                        [(p, g) for p in r.underdamped_phis
+                         for g in (r.underdamped_gamma0 or r.gamma0)], "underdamped"))
+    merged: dict[tuple, Job] = {}
+    for j in jobs:
+        k = (j.N, j.omega, j.cycles, j.samples, j.dynamics)
+        if k in merged:
+            m = merged[k]
+            m.kinds += [x for x in j.kinds if x not in m.kinds]
+            m.groups += [g for g in j.groups if g not in m.groups]
+        else:
+            merged[k] = j
+    return list(merged.values())
+
+
+CHEAP_OPTIONAL = {"aqs"}  # optional kinds run whenever a selected figure can use them
+
+
+def needed_jobs(jobs: list[Job], figures, recipe: Recipe | None = None,
+                out: Path | None = None) -> list[Job]:
+    """Jobs the figures need; an optional kind (e.g. the yield runs for the brackets of
+    Fig. 2) is added only when cheap, already cached, or needed by another figure."""
+    kinds = set()
+    for f in figures:
+        kinds |= set(FIGURES[f][0])
+    sel = [j for j in jobs if kinds & set(j.kinds)]
+    for f in figures:
+        for k in FIGURES[f][1]:
+            for j in jobs:
+                if k in j.kinds and j not in sel and (
+                        k in CHEAP_OPTIONAL or (out is not None and cached(j, recipe, out))):
+                    sel.append(j)
+    return sel
+
+
+def estimate(job: Job, recipe: Recipe) -> dict:
+    """Particle-steps and a CPU time estimate (``CPU_COST``) of one job."""
+    S = job.samples * len(job.groups)
+    if job.dynamics == "aqs":
+        steps = job.cycles * recipe.aqs_steps * 100  # ~100 minimiser iterations per step
+        records = 0
+    else:
+        steps = job.steps()
+        records = 2 * recipe.record_phases
+    ps = S * job.N * steps
+    sec = (ps * CPU_COST["particle_step"] + steps * CPU_COST["step"]
+           + records * S * job.N * CPU_COST["record_particle"])
+    return {"samples": S, "steps": steps, "particle_steps": ps, "cpu_seconds": sec}
+
+
+# ------------------------------------------------------------------ packings and runs
+
+
+def packings_for(recipe: Recipe, N: int, samples: int, out: Path, log=print):
+    """Packings of every φ (φ-major, ``samples`` each), cached; returns
+    ``(Packings, phi_J per sample or None)``. All φ come from one seed: the lowest φ is
+    prepared, then compressed step by step to the next (SPEC §3 protocol)."""
+    from jamshear import packing as PK
+    from jamshear.io import Packings, read_packings, write_packings
+
+    path = out / f"packings_N{N}.h5"
+    phis = tuple(sorted(recipe.phis))
+    want = {"N": N, "samples": samples, "phis": list(phis), "seed": recipe.seed,
+            "phi_j_mode": recipe.phi_j}
+    if path.exists():
+        pk, attrs = read_packings(path)
+        if _same(attrs.get("recipe_key"), want):
+            pj = attrs.get("phi_J_samples")
+            return pk, (np.asarray(pj) if pj is not None else None)
+    t0 = time.time()
+    log(f"preparing {samples} packings of N={N} at phi={phis[0]} then compressing ...")
+    pk0, _, _ = PK.prepare(N, phis[0], samples, seed=recipe.seed)
+    parts, r, L = [pk0], pk0.positions, pk0.box_size
+    for phi in phis[1:]:
+        r, L = PK.compress(r, pk0.diameters, L, phi)
+        parts.append(Packings(np.asarray(r), pk0.diameters, np.asarray(L),
+                              PK.packing_fraction(pk0.diameters, L)))
+    pj = None
+    if recipe.phi_j == "packing":
+        log("estimating phi_J per sample by decompression ...")
+        pj = PK.estimate_phi_j(pk0.positions, pk0.diameters, pk0.box_size)
+    order = [phis.index(p) for p in recipe.phis]
+    pk = Packings(*(np.concatenate([getattr(parts[i], f) for i in order])
+                    for f in Packings._fields))
+    st = PK.packing_stats(pk.positions, pk.diameters, pk.box_size)
+    attrs = {"recipe_key": json.dumps(want), "N": N, "seed": recipe.seed}
+    if pj is not None:
+        attrs["phi_J_samples"] = [float(x) for x in pj]
+    write_packings(path, pk, {"pressure": st.pressure, "z": st.z, "energy": st.energy}, attrs)
+    log(f"  packings done in {time.time() - t0:.0f} s")
+    return pk, pj
+
+
+def _select(pk, recipe: Recipe, job: Job, samples_per_phi: int):
+    idx, g0 = [], []
+    for phi, g in job.groups:
+        k = list(recipe.phis).index(phi)
+        idx += [k * samples_per_phi + s for s in range(job.samples)]
+        g0 += [g] * job.samples
+    return pk.select(idx), np.asarray(g0)
+
+
+def run_job(job: Job, recipe: Recipe, pk_all, samples_per_phi: int, out: Path, log=print):
+    """Run (or resume) one job and write ``out/runs/<name>.h5``; returns wall seconds."""
+    from jamshear import run as R
+    from jamshear.io import packing_hash
+
+    pk, g0 = _select(pk_all, recipe, job, samples_per_phi)
+    path = out / "runs" / f"{job.name}.h5"
+    ckpt = path.with_suffix(".ckpt")
+    meta = {"reproduce_key": json.dumps(job.key(recipe)), "phi_nominal":
+            [float(p) for p, _ in job.groups for _ in range(job.samples)]}
+    t0 = time.time()
+    if job.dynamics == "aqs":
+        from jamshear.aqs import run_aqs
+
+        res = run_aqs(pk, g0, job.cycles, steps_per_cycle=recipe.aqs_steps, meta=meta,
+                      record_cycles=2)
+    else:
+        cfg = R.make_config(g0, job.omega, samples=pk.n_samples, dt=recipe.dt,
+                            cycles=job.cycles, record_phases=recipe.record_phases,
+                            dynamics=job.dynamics)
+        resume = ckpt.exists()
+        try:
+            res = R.run(pk, cfg, checkpoint=ckpt, resume=resume, progress=False, meta=meta)
+        except ParameterError:
+            if not resume:
+                raise
+            log(f"  checkpoint {ckpt.name} does not match: starting afresh")
+            ckpt.unlink()
+            res = R.run(pk, cfg, checkpoint=ckpt, progress=False, meta=meta)
+    res["attrs"]["wall_seconds"] = time.time() - t0
+    res["attrs"]["packings_hash"] = packing_hash(pk_all)
+    R.write_run(path, res)
+    if ckpt.exists():
+        os.unlink(ckpt)
+    return time.time() - t0
+
+
+def _same(stored, want: dict) -> bool:
+    """Stored JSON attribute (read back as a dict or a string) equals ``want``."""
+    if isinstance(stored, str):
+        try:
+            stored = json.loads(stored)
+        except ValueError:
+            return False
+    return stored == json.loads(json.dumps(want))
+
+
+def cached(job: Job, recipe: Recipe, out: Path) -> bool:
+    from jamshear.io import FileFormatError, open_h5, read_attrs
+
+    path = out / "runs" / f"{job.name}.h5"
+    if not path.exists():
+        return False
+    try:
+        with open_h5(path, kind="run") as f:
+            return _same(read_attrs(f).get("reproduce_key"), job.key(recipe))
+    except FileFormatError:
+        return False
+
+
+class Run:
+    """A finished run file: small datasets in memory, trajectories read on demand."""
+
+    SMALL = ("gamma0", "phi", "G_storage", "G_loss", "G_storage_n", "G_loss_n",
+             "G_storage_cycle", "G_loss_cycle", "dr", "absorbing", "N_cc", "box_size",
+             "diameters", "fourier/R", "fourier/a", "fourier/b", "trajectory/theta")
+
+    def __init__(self, path, job: Job):
+        from jamshear.io import open_h5, read_attrs
+
+        self.path, self.job = Path(path), job
+        with open_h5(path, kind="run") as f:
+            self.data = {k: np.asarray(f[k][()]) for k in self.SMALL if k in f}
+            self.attrs = read_attrs(f)
+        self.phi_nominal = np.asarray(self.attrs["phi_nominal"], float)
+        self._theory = None
+
+    def idx(self, phi, gamma0, absorbing_only=False):
+        sel = (np.isclose(self.phi_nominal, phi) & np.isclose(self.data["gamma0"], gamma0,
+                                                              rtol=1e-9, atol=0))
+        if absorbing_only:
+            sel &= self.data["absorbing"].astype(bool)
+        return np.flatnonzero(sel)
+
+    def read(self, name, sample):
+        from jamshear.io import open_h5
+
+        with open_h5(self.path, kind="run") as f:
+            return np.asarray(f[name][sample])
+
+    @property
+    def theory(self) -> dict:
+        """G'_T1..4, G'_T, G''_T1..2, G''_T per sample (Eqs. 14, 15)."""
+        if self._theory is None:
+            import jax.numpy as jnp
+
+            from jamshear.analysis import theory as T
+
+            d = self.data
+            R, a, b = (jnp.asarray(d[f"fourier/{x}"]) for x in "Rab")
+            t = T.theory_moduli(R, a[:, 0], b[:, 0], jnp.asarray(d["diameters"]),
+                                jnp.asarray(d["box_size"]), jnp.asarray(d["gamma0"]),
+                                float(self.attrs.get("k", 1.0)))
+            self._theory = {f: np.asarray(v) for f, v in t._asdict().items()}
+        return self._theory
+
+
+# ------------------------------------------------------------------ the driver
+
+
+def resolve_figures(figures) -> list[str]:
+    if figures is None or figures == "all":
+        return list(FIGURES)
+    out = []
+    for f in ([figures] if isinstance(figures, str) else figures):
+        for part in str(f).split(","):
+            part = part.strip()
+            if not part:
+                continue
+            hits = [n for n in FIGURES if n == part or n.split("_")[0] == part]
+            if not hits:
+                raise ParameterError(f"figures={part!r} is not one of {list(FIGURES)} "
+                                     "(or a prefix like fig2, figS_ncc)")
+            out += [h for h in hits if h not in out]
+    return out
+
+
+def reproduce(scale: str = "tiny", out="reproduce", figures=None, *, yes: bool = True,
+              recipe: Recipe | None = None, log=print) -> dict:
+    """Run what is missing, draw the figures and write ``report.md``.
+
+    Returns ``{"figures": {name: path}, "skipped": {name: why}, "runs": [...],
+    "new_runs": int, "report": path, "estimate": ...}``; with ``yes=False`` only the
+    estimate is computed and printed (nothing runs) and ``figures`` is empty.
+    """
+    if recipe is None:
+        if scale not in RECIPES:
+            raise ParameterError(f"scale={scale!r} is not one of {sorted(RECIPES)}")
+        recipe = RECIPES[scale]
+    out = Path(out)
+    names = resolve_figures(figures)
+    jobs = plan(recipe)
+    todo = needed_jobs(jobs, names, recipe, out)
+    skipped = {}
+    for f in names:
+        missing = [k for k in FIGURES[f][0] if not any(k in j.kinds for j in jobs)]
+        if missing:
+            skipped[f] = f"needs {missing}, not available in this jamshear"
+    est = {j.name: estimate(j, recipe) for j in todo}
+    new = [j for j in todo if not cached(j, recipe, out)]
+    total = sum(est[j.name]["cpu_seconds"] for j in new)
+    log(f"scale {recipe.scale}: {len(todo)} runs ({len(todo) - len(new)} cached), "
+        f"{len(names)} figures")
+    for j in todo:
+        e = est[j.name]
+        log(f"  {j.name:40s} {e['samples']:4d} samples  {e['steps']:.3g} steps  "
+            f"{e['particle_steps']:.3g} particle-steps  ~{e['cpu_seconds'] / 60:.1f} CPU-min"
+            + ("  [cached]" if j not in new else ""))
+    log(f"estimated cost of the new runs: ~{total / 60:.1f} min on the 2-core CPU "
+        f"(CPU_COST {CPU_COST}); a GPU is much faster for large batches")
+    result = {"figures": {}, "skipped": skipped, "runs": [], "new_runs": 0,
+              "estimate": est, "report": None}
+    if not yes:
+        log("not running (pass --yes to start)")
+        return result
+    ctx, timings = _ensure(recipe, out, jobs, todo, new, log)
+    result["new_runs"] = len(timings)
+    RF = _figures_module()
+    sections = []
+    for f in names:
+        if f in skipped:
+            continue
+        t0 = time.time()
+        fig, text = getattr(RF, f)(ctx)
+        path = out / f"{f}.png"
+        fig.savefig(path, dpi=110)
+        import matplotlib.pyplot as plt
+
+        plt.close(fig)
+        result["figures"][f] = str(path)
+        sections.append((f, text, time.time() - t0))
+    result["runs"] = [{"name": j.name, "kinds": j.kinds, **est[j.name],
+                       "wall_seconds": float(runs_attr(out, j, "wall_seconds")),
+                       "new": j.name in timings} for j in todo]
+    result["report"] = str(out / "report.md")
+    RF.write_report(out / "report.md", recipe, ctx, result, sections)
+    log(f"wrote {len(result['figures'])} figures and {result['report']}")
+    return result
+
+
+def _figures_module():
+    from jamshear import reproduce_figures as RF
+
+    return RF
+
+
+def context(scale: str = "tiny", out="reproduce-tiny", figures=None, log=print):
+    """Run what the figures need (reusing the cache in ``out``) and return the
+    :class:`jamshear.reproduce_figures.Context` the figure functions take (notebooks)."""
+    recipe = RECIPES[scale]
+    out = Path(out)
+    jobs = plan(recipe)
+    todo = needed_jobs(jobs, resolve_figures(figures), recipe, out)
+    new = [j for j in todo if not cached(j, recipe, out)]
+    return _ensure(recipe, out, jobs, todo, new, log)[0]
+
+
+def _ensure(recipe, out, jobs, todo, new, log):
+    RF = _figures_module()
+    out.mkdir(parents=True, exist_ok=True)
+    timings = {}
+    by_n = {}
+    for j in todo:
+        by_n.setdefault(j.N, max(jj.samples for jj in jobs if jj.N == j.N))
+    pks = {N: packings_for(recipe, N, s, out, log) for N, s in by_n.items()}
+    for j in new:
+        log(f"running {j.name} ({', '.join(j.kinds)}) ...")
+        timings[j.name] = run_job(j, recipe, pks[j.N][0], by_n[j.N], out, log)
+        log(f"  done in {timings[j.name]:.0f} s")
+    runs = {}
+    for j in todo:
+        r = Run(out / "runs" / f"{j.name}.h5", j)
+        for k in j.kinds:
+            runs.setdefault(k, []).append(r)
+    phi_j = RF.phi_j_used(recipe, pks[recipe.N][1] if recipe.N in pks else None)
+    return RF.Context(recipe, runs, pks, phi_j), timings
+
+
+def runs_attr(out: Path, job: Job, name: str):
+    from jamshear.io import open_h5, read_attrs
+
+    with open_h5(out / "runs" / f"{job.name}.h5", kind="run") as f:
+        return read_attrs(f).get(name, float("nan"))
