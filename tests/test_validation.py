@@ -176,7 +176,6 @@ def test_linear_rejects(args, needles, files, tmp_path, capsys):
 
 
 def test_analyze_rejects(files, tmp_path, capsys):
-    before = h5py.File(files["run"], "r").keys()
     for argv, needles in [
         (["analyze", files["run"], "--d-c", "0"], ["--d-c=0", "(0, inf)"]),
         (["analyze", files["run"], "--d-c=-1e-4"], ["--d-c=-0.0001", "(0, inf)"]),
@@ -187,7 +186,6 @@ def test_analyze_rejects(files, tmp_path, capsys):
         _check(*_cli(argv, capsys), needles, tmp_path)
     with h5py.File(files["run"], "r") as f:
         assert "analysis" not in f  # a refused analysis writes nothing back
-    del before
 
 
 @pytest.mark.xfail(strict=True, reason="jamshear/commands/demo.py creates --out before "
