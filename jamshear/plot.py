@@ -205,7 +205,7 @@ def fig5_fourier(n, magnitudes, gamma0, a1, b1, a1_err=None, b1_err=None):
                label=f"$a^{{(n)}}$, {lab}")
         a.plot(n, _a(bn), "s-" if fill else "s--", color="C3", mfc="C3" if fill else "none",
                label=f"$b^{{(n)}}$, {lab}")
-    a.set(yscale="log", xlabel="$n$", ylabel=r"magnitude [$d_0$]", title="(a)")
+    a.set(yscale="log", xlabel="$n$", ylabel=r"magnitude [$d_0$]", title="(a)", xticks=n)
     a.legend(fontsize=7)
     g = _a(gamma0)
     b.errorbar(g, _a(a1) / g, yerr=None if a1_err is None else _a(a1_err) / g, fmt="o-",

@@ -242,7 +242,11 @@ def fig5_fourier(ctx):
     from jamshear.analysis.fourier import magnitudes
 
     runs = ctx.omega_runs()
-    pick = [r for r in runs if np.isclose(r.job.omega, ctx.recipe.omega)][:1] + runs[-1:]
+    main = [r for r in runs if np.isclose(r.job.omega, ctx.recipe.omega)][:1] or runs[:1]
+    other = [r for r in runs if r is not main[0]]
+    # the paper compares the main ω with a lower one; if none is lower, the next higher
+    lower = [r for r in other if r.job.omega < main[0].job.omega]
+    pick = main + (lower[-1:] or other[-1:])
     mags, rows = {}, []
     K = ctx.run("sweep").data["fourier/a"].shape[1]
     for r in dict.fromkeys(pick):
