@@ -113,3 +113,22 @@ def test_tiny_kelvin_voigt_matches_linear_response(tmp_path_factory):
         # Euler at Δt = 0.05 differs from the continuous response by O(ω Δt)
         np.testing.assert_allclose(Gs, ref_s, rtol=0.02)
         np.testing.assert_allclose(Gl, ref_l, rtol=0.03)
+
+
+def test_cache_key_detects_changed_parameters(tmp_path):
+    """A run file is reused only when its stored key matches the job exactly."""
+    import dataclasses
+    import json
+
+    from jamshear.io import write_h5
+
+    r = RP.RECIPES["tiny"]
+    job = RP.plan(r)[0]
+    path = tmp_path / "runs" / f"{job.name}.h5"
+    write_h5(path, {"gamma0": np.zeros(1)}, {"reproduce_key": json.dumps(job.key(r))}, kind="run")
+    assert RP.cached(job, r, tmp_path)
+    assert not RP.cached(job, dataclasses.replace(r, record_phases=r.record_phases + 1), tmp_path)
+    changed = dataclasses.replace(job, groups=job.groups[:-1])
+    assert not RP.cached(changed, r, tmp_path)
+    path.write_bytes(b"not hdf5")
+    assert not RP.cached(job, r, tmp_path)
