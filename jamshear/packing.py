@@ -241,6 +241,7 @@ def prepare(n: int, phi: float, samples: int = 1, seed: int = 0, *, phi_start: f
     n = check_n_particles(n)
     phi = check_range("phi", phi, 0.0, 1.0, lo_open=True, hi_open=True)
     samples = check_range("samples", samples, 1, None, integer=True)
+    seed = check_range("seed", seed, 0, 2**63 - 1, integer=True)
     phi_start = check_range("phi_start", phi_start, 0.0, 1.0, lo_open=True, hi_open=True)
     check_range("dphi", dphi, 0.0, 0.01, lo_open=True)
     check_range("ftol", ftol, 0.0, 1e-6, lo_open=True)

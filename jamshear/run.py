@@ -108,6 +108,10 @@ def stepper_factory(name: str):
 class Interrupted(Exception):
     """The run was stopped by SIGINT/SIGTERM after writing a checkpoint."""
 
+    def __init__(self, message: str, signum: int):
+        super().__init__(message)
+        self.signum = signum
+
 
 class RunFault(RuntimeError):
     """The dynamics blew up (NaN/inf); the last good checkpoint is kept."""
@@ -459,7 +463,8 @@ def _run(packings: Packings, config: RunConfig, *, checkpoint, resume, checkpoin
                 if stop["signal"] is not None:
                     save(cycle, offset)
                     raise Interrupted(f"stopped by signal {stop['signal']} in cycle "
-                                      f"{cycle + 1}; resume with the same command and --resume")
+                                      f"{cycle + 1}; resume with the same command and --resume",
+                                      int(stop["signal"]))
                 if checkpoint is not None and time.time() - last_save > checkpoint_interval:
                     save(cycle, offset)
                     last_save = time.time()
@@ -498,13 +503,23 @@ def _run(packings: Packings, config: RunConfig, *, checkpoint, resume, checkpoin
 
 
 def _record(tracker, state, system, n_step, config, observe, rec_cycle, m):
-    sigma, contact, fresh, _ = observe(state)
+    r_tilde, sigma, z, step = jax.device_get(_record_values(state, system, observe))
     j = rec_cycle * config.record_phases + m
-    tracker.traj[:, j] = np.asarray(system.L[:, None, None] * state.s)
-    tracker.traj_sigma[:, j] = np.asarray(sigma)
-    tracker.traj_theta[j] = 2 * np.pi * (int(state.step) % n_step) / n_step
+    tracker.traj[:, j] = r_tilde
+    tracker.traj_sigma[:, j] = sigma
+    tracker.traj_theta[j] = 2 * np.pi * (int(step) % n_step) / n_step
+    tracker.contact_z[:, j] = z
+
+
+def _record_values(state, system, observe):
+    sigma, contact, fresh, _ = observe(state)
+    return _record_jit(state, system, sigma, contact, fresh)
+
+
+@jax.jit
+def _record_jit(state, system, sigma, contact, fresh):
     z = E.contacts_per_particle(contact, fresh, state.s.shape[-2])
-    tracker.contact_z[:, j] = np.asarray(jnp.mean(z, axis=-1))
+    return (system.L[:, None, None] * state.s, sigma, jnp.mean(z, axis=-1), state.step)
 
 
 def _reallocate(state, acc, system, lp: ListParams, n_step):

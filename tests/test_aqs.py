@@ -142,3 +142,25 @@ def test_parameter_errors(reference_packing, kw):
     args.update(kw)
     with pytest.raises(ParameterError):
         aqs.run_aqs(_packings(reference_packing, 1), **args)
+
+
+def test_cli_protocol_aqs_writes_a_run_file(tmp_path, reference_packing):
+    """`jamshear run --protocol aqs` writes the same run-file datasets as the dynamics."""
+    import h5py
+
+    from jamshear.cli import main
+    from jamshear.io import Packings, write_packings
+
+    pk = Packings(reference_packing["positions"][None], reference_packing["diameters"][None],
+                  np.array([reference_packing["L"]]), np.array([0.87]))
+    write_packings(tmp_path / "p.h5", pk, {}, {"N": 256})
+    out = tmp_path / "aqs.h5"
+    assert main(["run", str(tmp_path / "p.h5"), "--protocol", "aqs", "--gamma0", "1e-5",
+                 "--cycles", "1", "--steps-per-cycle", "16", "--quiet", "--out", str(out)]) == 0
+    with h5py.File(out) as f:
+        assert f.attrs["protocol"] == "aqs"
+        for key in ("G_storage", "G_loss", "G_storage_n", "strobe_positions", "fourier/a",
+                    "absorbing", "aqs/sigma"):
+            assert key in f, key
+        g_static = reference_packing["ref"]["static"]["G_static"]
+        assert f["G_storage"][0] == pytest.approx(g_static, rel=1e-2)

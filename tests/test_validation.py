@@ -188,8 +188,6 @@ def test_analyze_rejects(files, tmp_path, capsys):
         assert "analysis" not in f  # a refused analysis writes nothing back
 
 
-@pytest.mark.xfail(strict=True, reason="jamshear/commands/demo.py creates --out before "
-                   "validating N (reported; not this test's file to fix)")
 def test_demo_rejects_odd_n_and_leaves_nothing(tmp_path, capsys):
     out = tmp_path / "demo"
     rc, err = _cli(["demo", "--n", "7", "--out", str(out)], capsys)

@@ -31,6 +31,11 @@ def run(args) -> int:
     from jamshear.analysis.moduli import ensemble_mean
     from jamshear.io import write_packings
 
+    from jamshear.checks import check_n_particles, check_range
+
+    check_n_particles(args.n)  # validate everything before any work or any file
+    check_range("samples", args.samples, 1, None, integer=True)
+    R.make_config(1e-2, args.omega, samples=1, cycles=args.cycles)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     print(f"preparing {args.samples} packings of N={args.n} at phi=0.87 ...", flush=True)

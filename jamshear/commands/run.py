@@ -9,12 +9,13 @@ def register(sub) -> argparse.ArgumentParser:
     p = sub.add_parser(
         "run", help="run oscillatory shear on packings and write a run file",
         description="Drive every selected packing through CYCLES cycles of "
-        "γ = γ0 sin ωt (overdamped Euler, SPEC §2/§4), measuring G'_n, G''_n per cycle, "
+        "γ = γ0 sin ωt (overdamped Euler, SPEC §2/§4, or --dynamics underdamped), measuring G'_n, G''_n per cycle, "
         "the last cycle's Fourier coefficients, stroboscopic states and contact changes.",
     )
     p.add_argument("packings", help="packing file from `jamshear prepare`")
     p.add_argument("--gamma0", type=float, required=True, help="strain amplitude, 0 ≤ γ0 ≤ 0.5")
-    p.add_argument("--omega", type=float, required=True, help="angular frequency ω > 0 [1/τ0]")
+    p.add_argument("--omega", type=float, default=None,
+                   help="angular frequency ω > 0 [1/τ0] (required unless --protocol aqs)")
     p.add_argument("--cycles", type=int, default=20, help="number of cycles n_c ≥ 1 (default 20)")
     p.add_argument("--out", required=True, help="output run file (HDF5)")
     p.add_argument("--dt", type=float, default=0.05,
@@ -34,6 +35,22 @@ def register(sub) -> argparse.ArgumentParser:
                    help="seconds between checkpoints (default 300; 0 = every chunk)")
     p.add_argument("--resume", action="store_true",
                    help="continue from the checkpoint (same packings and parameters)")
+    p.add_argument("--dynamics", choices=("overdamped", "underdamped"), default="overdamped",
+                   help="equations of motion: overdamped Euler (SPEC §2, default) or "
+                   "underdamped SLLOD + normal dashpot, leapfrog (SPEC §9)")
+    p.add_argument("--mass", type=float, default=1.0,
+                   help="particle mass m > 0 (underdamped; default 1)")
+    p.add_argument("--eta", type=float, default=None,
+                   help="normal dashpot η ≥ 0 (underdamped; default sqrt(m k))")
+    p.add_argument("--protocol", choices=("dynamics", "aqs"), default="dynamics",
+                   help="'dynamics' (time integration, default) or 'aqs': athermal "
+                   "quasi-static strain steps with energy minimisation (SPEC §11)")
+    p.add_argument("--steps-per-cycle", type=int, default=200,
+                   help="AQS strain steps per cycle M ≥ 8 (default 200)")
+    p.add_argument("--ftol", type=float, default=1e-12,
+                   help="AQS minimisation tolerance max|F| [k d0] (default 1e-12)")
+    p.add_argument("--minimizer", choices=("fire", "lbfgs"), default="fire",
+                   help="AQS minimiser (default fire: measured faster, docs/aqs.md)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
     return p
@@ -58,10 +75,15 @@ def run(args) -> int:
     pk, pattrs = read_packings(args.packings)
     idx = parse_samples(args.samples, pk.n_samples)
     pk = pk.select(idx)
+    if args.protocol == "aqs":
+        return _run_aqs(args, out, pk, idx)
+    if args.omega is None:
+        raise ParameterError("--omega is required for --protocol dynamics (ω > 0)")
     cfg = R.make_config(
         args.gamma0, args.omega, samples=pk.n_samples, dt=args.dt, cycles=args.cycles,
         K=args.K, record_cycles=args.record_cycles, record_phases=args.record_phases,
-        skin=args.skin, chunk_steps=args.chunk_steps,
+        skin=args.skin, chunk_steps=args.chunk_steps, dynamics=args.dynamics,
+        mass=args.mass, eta=args.eta,
     )
     ckpt = check_output_path(args.checkpoint or (str(out) + ".ckpt"), "--checkpoint")
     if ckpt.resolve() == out.resolve():
@@ -100,4 +122,23 @@ def run(args) -> int:
               f"{d['G_loss'][b]:11.5g} {d['dr'][b, -1]:10.3g} {st:>9} {int(d['N_cc'][b]):>5}")
     print(f"mean G' = {np.mean(d['G_storage']):.6g}, G'' = {np.mean(d['G_loss']):.6g} "
           f"over {len(idx)} samples; wrote {args.out}")
+    return 0
+
+
+def _run_aqs(args, out, pk, idx) -> int:
+    import numpy as np
+
+    from jamshear import __version__
+    from jamshear import run as R
+    from jamshear.aqs import run_aqs
+
+    meta = {"packings": str(args.packings), "samples_selected": idx, "version": __version__}
+    result = run_aqs(pk, args.gamma0, args.cycles, steps_per_cycle=args.steps_per_cycle,
+                     K=args.K, ftol=args.ftol, minimizer=args.minimizer, skin=args.skin,
+                     record_cycles=args.record_cycles, progress=not args.quiet, meta=meta)
+    R.write_run(out, result)
+    d = result["data"]
+    print(f"AQS, {args.steps_per_cycle} strain steps per cycle: mean G' = "
+          f"{np.mean(d['G_storage']):.6g}, G'' = {np.mean(d['G_loss']):.6g}, absorbing "
+          f"{np.mean(d['absorbing']):.2f} over {len(idx)} samples; wrote {args.out}")
     return 0

@@ -152,7 +152,7 @@ def from_config(n_step: int, dt_eff: float, lp: ListParams, config) -> Stepper:
 
 
 def max_eigenvalue(s, pairs: P.PairList, L, k=1.0, iters: int = 200):
-    """Largest Hessian eigenvalue at γ = 0 by power iteration on Hessian–vector
+    """Spectral radius of the Hessian at γ = 0 by power iteration on Hessian–vector
     products of the real-coordinate energy, one sample ``(N, 2)``; used to refuse
     time steps beyond the Euler stability limit ``Δt < 2ζ/λ_max``."""
     def grad_r(r):
@@ -171,4 +171,6 @@ def max_eigenvalue(s, pairs: P.PairList, L, k=1.0, iters: int = 200):
         return w / jnp.linalg.norm(w)
 
     v = jax.lax.fori_loop(0, iters, body, v / jnp.linalg.norm(v))
-    return jnp.vdot(v, hvp(v))
+    # power iteration converges to the eigenvalue of largest magnitude; it is negative
+    # for an unrelaxed (unstable) configuration, whose |λ| still bounds the spectrum
+    return jnp.abs(jnp.vdot(v, hvp(v)))
