@@ -31,6 +31,8 @@ class Accumulators(NamedTuple):
     sum_r_cos: Array  # (B, K, N, 2) Σ (r̃ − r̃_start) cos kθ [d0]
     prev_contact: Array  # (B, P) bool, contact state at the previous step
     toggles: Array  # (B, P) int32, contact changes of each pair in the measured cycle
+    pair_sin: Array  # (B, P) Σ σ_p sin θ over the measured cycle, σ_p = x y U'/(r L²) [k]
+    pair_cos: Array  # (B, P) Σ σ_p cos θ [k]
 
 
 def init(batch: int, n: int, capacity: int, K: int, dtype=jnp.float64) -> Accumulators:
@@ -40,6 +42,7 @@ def init(batch: int, n: int, capacity: int, K: int, dtype=jnp.float64) -> Accumu
         z((batch, n, 2), dtype),
         z((batch, n, 2), dtype), z((batch, K, n, 2), dtype), z((batch, K, n, 2), dtype),
         z((batch, capacity), bool), z((batch, capacity), jnp.int32),
+        z((batch, capacity), dtype), z((batch, capacity), dtype),
     )
 
 
@@ -73,6 +76,15 @@ def update_trajectory(acc: Accumulators, r_tilde, sin_k, cos_k, contact) -> Accu
     )
 
 
+def update_pair_stress(acc: Accumulators, sigma_pair, sin_1, cos_1) -> Accumulators:
+    """Add one phase of the per-pair stress ``σ_p (B, P)`` (first harmonic only)."""
+    return acc._replace(pair_sin=acc.pair_sin + sigma_pair * sin_1,
+                        pair_cos=acc.pair_cos + sigma_pair * cos_1)
+
+
+PER_PAIR = ("prev_contact", "toggles", "pair_sin", "pair_cos")  # follow pairs on rebuilds
+
+
 def reset_stress(acc: Accumulators) -> Accumulators:
     return acc._replace(sum_sin=jnp.zeros_like(acc.sum_sin),
                         sum_cos=jnp.zeros_like(acc.sum_cos),
@@ -85,4 +97,5 @@ def start_measurement(acc: Accumulators, r_tilde, contact) -> Accumulators:
         r_start=r_tilde, sum_r=jnp.zeros_like(acc.sum_r),
         sum_r_sin=jnp.zeros_like(acc.sum_r_sin), sum_r_cos=jnp.zeros_like(acc.sum_r_cos),
         prev_contact=contact, toggles=jnp.zeros_like(acc.toggles),
+        pair_sin=jnp.zeros_like(acc.pair_sin), pair_cos=jnp.zeros_like(acc.pair_cos),
     )

@@ -130,15 +130,19 @@ def _make_chunk(n_step: int, dt_eff: float, lp: ListParams, config: RunConfig,
             state, acc = carry
             theta = (2 * jnp.pi / n_step) * jnp.mod(state.step, n_step)
             sin_k, cos_k = A.harmonic_weights(theta, K)
-            per_pair = (acc.prev_contact, acc.toggles) if measure else ()
+            per_pair = tuple(getattr(acc, f) for f in A.PER_PAIR) if measure else ()
             s_before = state.s
             state, aux, per_pair = stepper.step(state, system, per_pair)
             if measure:
-                acc = acc._replace(prev_contact=per_pair[0], toggles=per_pair[1])
+                acc = acc._replace(**dict(zip(A.PER_PAIR, per_pair)))
             acc = A.update_stress(acc, aux.sigma, sin_k, cos_k, aux.diag)
             if measure:
                 r_tilde = system.L[:, None, None] * s_before
                 acc = A.update_trajectory(acc, r_tilde, sin_k, cos_k, aux.contact)
+                gamma = system.gamma0 * jnp.sin(theta)
+                acc = A.update_pair_stress(
+                    acc, _pair_stress(s_before, state.pairs, system, gamma), sin_k[0],
+                    cos_k[0])
             return state, acc
 
         state, acc = jax.lax.fori_loop(0, nsteps, body, (state, acc))
@@ -152,6 +156,12 @@ def _make_chunk(n_step: int, dt_eff: float, lp: ListParams, config: RunConfig,
     if mesh is None:
         return jax.jit(chunk)
     return _shard_over_batch(chunk, mesh)
+
+
+def _pair_stress(s, pairs, system: System, gamma):
+    """Per-pair spring stress ``σ_p = x y U'(r)/(r L²)`` (Eq. 6 before the pair sum)."""
+    dr, r, du, _, _ = E.pair_terms(s, pairs, system.L, gamma, system.k)
+    return dr[..., 0] * dr[..., 1] * du / r / system.L[:, None] ** 2
 
 
 def _batch_specs(tree):
@@ -480,10 +490,10 @@ def _run(packings: Packings, config: RunConfig, *, checkpoint, resume, checkpoin
             if measure:
                 # close the loop: the end state is the start of the next period
                 _, contact, fresh, diag = observe(state)
-                prev = P.carry_over(state.pairs, fresh, acc.prev_contact, N, fill=False)
-                toggles = P.carry_over(state.pairs, fresh, acc.toggles, N, fill=0)
+                acc = _carry_pairs(acc, state.pairs, fresh, N)
                 state = state._replace(pairs=fresh)
-                acc = acc._replace(toggles=toggles + (contact != prev), prev_contact=contact)
+                acc = acc._replace(toggles=acc.toggles + (contact != acc.prev_contact),
+                                   prev_contact=contact)
             else:
                 acc = A.reset_stress(acc)
             cycle, offset = cycle + 1, 0
@@ -526,12 +536,15 @@ def _reallocate(state, acc, system, lp: ListParams, n_step):
     theta = (2 * jnp.pi / n_step) * jnp.mod(state.step, n_step)
     gamma = system.gamma0 * jnp.sin(theta)
     new = P.build(state.s, system.diameters, system.L, gamma, lp.r_cut + lp.skin, lp.capacity)
-    n = state.s.shape[-2]
-    acc = acc._replace(
-        prev_contact=P.carry_over(state.pairs, new, acc.prev_contact, n, fill=False),
-        toggles=P.carry_over(state.pairs, new, acc.toggles, n, fill=0),
-    )
+    acc = _carry_pairs(acc, state.pairs, new, state.s.shape[-2])
     return state._replace(pairs=new), acc
+
+
+def _carry_pairs(acc, old, new, n):
+    """Per-pair accumulators follow their pairs from list ``old`` to list ``new``."""
+    return acc._replace(**{f: P.carry_over(old, new, getattr(acc, f), n,
+                                           fill=jnp.zeros((), getattr(acc, f).dtype))
+                           for f in A.PER_PAIR})
 
 
 def json_ready(d):
@@ -589,6 +602,8 @@ def _results(state, acc, tracker, system, config, osc, lp, packings, phash, meta
         "fourier/b": np.asarray(b),
         "N_cc": np.asarray(C.n_cc(acc.toggles)),
         "contact_toggles": np.asarray(acc.toggles),
+        "pair_G_storage": np.asarray(2.0 * acc.pair_sin / (n_step * system.gamma0[:, None])),
+        "pair_G_loss": np.asarray(2.0 * acc.pair_cos / (n_step * system.gamma0[:, None])),
         "pair_i": np.asarray(state.pairs.i), "pair_j": np.asarray(state.pairs.j),
         "final_positions": final,
         "trajectory/positions": tracker.traj, "trajectory/sigma": tracker.traj_sigma,
@@ -620,7 +635,8 @@ def _results(state, acc, tracker, system, config, osc, lp, packings, phash, meta
 RUN_UNITS = {
     "G_storage": "k", "G_loss": "k", "G_storage_n": "k", "G_loss_n": "k",
     "G_storage_cycle": "k", "G_loss_cycle": "k", "G_storage_n_cycle": "k",
-    "G_loss_n_cycle": "k", "strobe_positions": "d0", "dr_m": "d0", "dr": "d0",
+    "G_loss_n_cycle": "k", "pair_G_storage": "k", "pair_G_loss": "k",
+    "strobe_positions": "d0", "dr_m": "d0", "dr": "d0",
     "fourier/R": "d0", "fourier/a": "d0", "fourier/b": "d0", "final_positions": "d0",
     "trajectory/positions": "d0", "trajectory/sigma": "k", "trajectory/theta": "rad",
     "diameters": "d0", "box_size": "d0",

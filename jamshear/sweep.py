@@ -292,9 +292,9 @@ def merge_runs(files, out) -> None:
     for k in sorted(keys):
         if k in _SHARED:
             merged[k] = datas[0][k]
-        elif k in ("pair_i", "pair_j", "contact_toggles"):
+        elif k in ("pair_i", "pair_j", "contact_toggles", "pair_G_storage", "pair_G_loss"):
             width = max(d[k].shape[1] for d in datas)
-            fill = -1 if k != "contact_toggles" else 0
+            fill = -1 if k in ("pair_i", "pair_j") else 0
             merged[k] = np.concatenate([np.pad(d[k], ((0, 0), (0, width - d[k].shape[1])),
                                                constant_values=fill) for d in datas])
         else:

@@ -50,6 +50,17 @@ def test_moduli_match_lammps_and_independent_euler(ref_run_5_cycles, reference_p
     assert d["absorbing"][0] and d["period"][0] == 1
 
 
+def test_pair_split_sums_to_the_modulus(ref_run_5_cycles):
+    """Per-pair first-harmonic stress of the last cycle adds up to G', G'' (spring stress
+    is the whole overdamped stress), and pairs whose contact changed carry part of it."""
+    d = ref_run_5_cycles["data"]
+    np.testing.assert_allclose(d["pair_G_storage"].sum(-1), d["G_storage"], rtol=1e-11)
+    np.testing.assert_allclose(d["pair_G_loss"].sum(-1), d["G_loss"], rtol=1e-11)
+    changing = d["contact_toggles"] > 0
+    assert changing.any()
+    assert abs(np.sum(d["pair_G_storage"] * changing)) > 0
+
+
 def test_schedule_identity(ref_run_5_cycles):
     a = ref_run_5_cycles["attrs"]
     assert a["dt_eff"] * a["steps_per_cycle"] * a["omega"] == pytest.approx(2 * math.pi, rel=1e-14)

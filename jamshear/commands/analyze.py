@@ -116,6 +116,12 @@ def analyze_file(path, d_c=None) -> dict:
                                       pair_weights=jnp.asarray(wt) * np.asarray(pairs.mask))
             out[f"analysis/{name}/G_T"] = np.asarray(tt.G_T)
             out[f"analysis/{name}/Gpp_T"] = np.asarray(tt.Gpp_T)
+    if all(x in data for x in ("contact_toggles", "pair_G_storage", "pair_G_loss")):
+        # the simulation's own G', G'' split over the same two classes of pairs
+        changed = data["contact_toggles"] > 0
+        for name, sel in (("changing", changed), ("persistent", ~changed)):
+            out[f"analysis/{name}/G_storage"] = np.sum(data["pair_G_storage"] * sel, axis=-1)
+            out[f"analysis/{name}/G_loss"] = np.sum(data["pair_G_loss"] * sel, axis=-1)
     return {"path": str(path), "data": data, "attrs": attrs, "out": out, "d_c": d_c}
 
 
