@@ -61,6 +61,29 @@ def test_pair_split_sums_to_the_modulus(ref_run_5_cycles):
     assert abs(np.sum(d["pair_G_storage"] * changing)) > 0
 
 
+def test_analyze_reconstructed_loop_carries_the_modulus(ref_run_5_cycles, tmp_path):
+    """`jamshear analyze` on a real run: the exact stress along the loop rebuilt from all K
+    modes reproduces the simulated G', G'' (the loop is closed and smooth, so truncation
+    at K = 5 costs little), and the split of the simulated G' adds up."""
+    import h5py
+
+    from jamshear.cli import main
+
+    path = tmp_path / "run.h5"
+    R.write_run(path, ref_run_5_cycles)
+    assert main(["analyze", str(path)]) == 0
+    with h5py.File(path) as f:
+        modes = list(f["analysis/reconstructed/n_modes"][()])
+        rec = f["analysis/reconstructed/G_storage"][0]
+        rec_loss = f["analysis/reconstructed/G_loss"][0]
+        g, gl = f["G_storage"][0], f["G_loss"][0]
+        split = f["analysis/changing/G_storage"][0] + f["analysis/persistent/G_storage"][0]
+    assert modes[-1] == 5
+    assert abs(rec[-1] - g) / g < 0.02, (rec, g)
+    assert abs(rec_loss[-1] - gl) / gl < 0.05, (rec_loss, gl)
+    assert split == pytest.approx(g, rel=1e-10)
+
+
 def test_schedule_identity(ref_run_5_cycles):
     a = ref_run_5_cycles["attrs"]
     assert a["dt_eff"] * a["steps_per_cycle"] * a["omega"] == pytest.approx(2 * math.pi, rel=1e-14)

@@ -54,7 +54,7 @@ def _load(path):
         if missing:
             raise FileFormatError(f"{str(path)!r} lacks datasets {missing} of a run file")
         data = {name: np.asarray(f[name][()]) for name in REQUIRED}
-        for name in ("contact_toggles", "pair_i", "pair_j"):
+        for name in ("contact_toggles", "pair_i", "pair_j", "pair_G_storage", "pair_G_loss"):
             if name in f:
                 data[name] = np.asarray(f[name][()])
         attrs = read_attrs(f)
@@ -116,6 +116,22 @@ def analyze_file(path, d_c=None) -> dict:
                                       pair_weights=jnp.asarray(wt) * np.asarray(pairs.mask))
             out[f"analysis/{name}/G_T"] = np.asarray(tt.G_T)
             out[f"analysis/{name}/Gpp_T"] = np.asarray(tt.Gpp_T)
+    # beyond the paper: the exact stress along the loop rebuilt from its first n modes
+    from jamshear import pairs as pairs_mod
+
+    K = a.shape[1]
+    modes = [m for m in (1, 2, 3, K) if m <= K]
+    modes = sorted(set(modes))
+    skin = 0.3 + float(np.max(g0)) + 2.0 * float(jnp.max(jnp.sum(jnp.abs(a) + jnp.abs(b), 1)))
+    r_list = float(np.max(np.asarray(dia))) + skin
+    cap = pairs_mod.suggest_capacity(pairs_mod.count_candidates(R / L[:, None, None], L, 0.0,
+                                                                r_list))
+    loop_pairs = pairs_mod.build(R / L[:, None, None], dia, L, jnp.zeros_like(L), r_list, cap)
+    rec = [theory.reconstructed_moduli(R, a, b, L, jnp.asarray(g0), loop_pairs, m, K=1)
+           for m in modes]
+    out["analysis/reconstructed/n_modes"] = np.array(modes)
+    out["analysis/reconstructed/G_storage"] = np.stack([np.asarray(x[0][:, 0]) for x in rec], -1)
+    out["analysis/reconstructed/G_loss"] = np.stack([np.asarray(x[1][:, 0]) for x in rec], -1)
     if all(x in data for x in ("contact_toggles", "pair_G_storage", "pair_G_loss")):
         # the simulation's own G', G'' split over the same two classes of pairs
         changed = data["contact_toggles"] > 0
