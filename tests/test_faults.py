@@ -473,7 +473,11 @@ def test_signal_to_process_checkpoints_and_resume_is_bit_identical(
     ckpt = tmp_path / "run.h5.ckpt"
     p = _start(packings, out, env)
     _wait_for(ckpt, p)
-    time.sleep(0.2 * proc_baseline["stepping"])
+    # Signal as soon as the first checkpoint exists: the loop is running then, with ~all
+    # of the 30 cycles ahead. (A delay scaled by the baseline's wall time was flaky: the
+    # baseline also compiles the measured-cycle functions, so later runs are faster and
+    # one had finished before the signal arrived.)
+    assert p.poll() is None, "the run finished before it could be signalled"
     p.send_signal(sig)
     _, err = p.communicate(timeout=300)
     assert p.returncode == 128 + sig, err
