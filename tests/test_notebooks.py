@@ -4,7 +4,6 @@ The figure notebooks share one tiny reproduction per pytest session with
 tests/test_reproduce.py (``JAMSHEAR_REPRODUCE_DIR``), so the runs are made once.
 """
 
-import os
 from pathlib import Path
 
 import pytest

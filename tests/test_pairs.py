@@ -27,7 +27,6 @@ def config(n=64, phi=0.85, seed=0, unwrap=True):
 def brute_pairs(s, L, gamma, r):
     """Set of (i, j), i < j, with some periodic image closer than r (lattice search)."""
     s = np.asarray(s)
-    n = len(s)
     B = L * np.array([[1.0, gamma], [0.0, 1.0]])
     offs = np.array(list(itertools.product(range(-2, 3), repeat=2)), float)
     ds = s[:, None, :] - s[None, :, :]

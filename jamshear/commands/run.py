@@ -58,7 +58,6 @@ def register(sub) -> argparse.ArgumentParser:
 
 def run(args) -> int:
     import os
-    from pathlib import Path
 
     import numpy as np
 
