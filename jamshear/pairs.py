@@ -59,13 +59,49 @@ def _candidates_one(s, L, gamma, r_list):
     return upper & (r2 < r_list * r_list)
 
 
+def _row_major_nonzero(cand, capacity: int):
+    """``jnp.nonzero(cand, size=capacity, fill_value=N - 1)`` of an ``(N, N)`` bool matrix,
+    as int32 ``(i, j)`` in row-major order, about 2× faster on CPU.
+
+    ``jnp.nonzero`` runs a cumulative sum over all N² entries and scatters N² updates into
+    the ``capacity`` slots. Here each row is compacted on its own (a row-wise cumsum gives
+    every candidate its rank ``r`` in its row, scattered into an ``(N, W)`` table) and the
+    table rows are laid end to end at offsets ``Σ_{i' < i} count_i'``: ``N W`` updates into
+    the list instead of N². Row ``i`` holds its pairs ``i < j`` within the list radius,
+    ~3 at the densities of interest, so ``W = max(32, 4 ⌈capacity/N⌉)`` rarely binds; if a
+    row holds more than ``W`` the exact ``jnp.nonzero`` result is used instead (``lax.cond``),
+    so the list is the same in every case (tests/test_pairs.py).
+    """
+    n = cand.shape[0]
+    width = min(n, max(32, 4 * -(-capacity // n)))
+    idx = jnp.arange(n, dtype=jnp.int32)
+    rank = jnp.cumsum(cand, axis=1, dtype=jnp.int32)  # 1-based rank within the row
+    per_row = rank[:, -1]
+
+    def rows(_):
+        col = jnp.where(cand, rank - 1, width)  # non-candidates go out of range: dropped
+        table = jnp.full((n, width), n - 1, jnp.int32).at[
+            jnp.broadcast_to(idx[:, None], (n, n)), col].set(
+                jnp.broadcast_to(idx[None, :], (n, n)), mode="drop")
+        k = jnp.arange(width, dtype=jnp.int32)
+        start = jnp.cumsum(per_row) - per_row
+        slot = jnp.where(k[None, :] < per_row[:, None], start[:, None] + k[None, :], capacity)
+        fill = jnp.full((capacity,), n - 1, jnp.int32)
+        i = fill.at[slot].set(jnp.broadcast_to(idx[:, None], (n, width)), mode="drop")
+        return i, fill.at[slot].set(table, mode="drop")
+
+    def generic(_):
+        i, j = jnp.nonzero(cand, size=capacity, fill_value=n - 1)
+        return i.astype(jnp.int32), j.astype(jnp.int32)
+
+    return jax.lax.cond(jnp.max(per_row) > width, generic, rows, None)
+
+
 def _build_one(s, diameters, L, gamma, r_list, capacity):
     n = s.shape[0]
     cand = _candidates_one(s, L, gamma, r_list)
     count = jnp.sum(cand, dtype=jnp.int32)
-    i, j = jnp.nonzero(cand, size=capacity, fill_value=n - 1)
-    i = i.astype(jnp.int32)
-    j = j.astype(jnp.int32)
+    i, j = _row_major_nonzero(cand, capacity)
     mask = jnp.arange(capacity) < count
     dij = 0.5 * (diameters[i] + diameters[j])
     return i, j, mask, dij, count

@@ -80,6 +80,22 @@ def test_build_batched_and_count_candidates():
     assert cap >= 1.3 * counts.max() and cap % 256 == 0
 
 
+@pytest.mark.parametrize("n,density,capacity", [
+    (50, 0.1, 300),   # the row-wise path, padding at the end
+    (50, 0.1, 40),    # more candidates than capacity: truncated like jnp.nonzero
+    (200, 0.5, 12000),  # rows of ~100 > table width 60: the jnp.nonzero fallback
+    (1, 0.0, 8),
+])
+def test_row_major_nonzero_equals_jnp_nonzero(n, density, capacity):
+    rng = np.random.default_rng(n)
+    cand = jnp.asarray(np.triu(rng.random((n, n)) < density, k=1))
+    got = jax.jit(P._row_major_nonzero, static_argnums=1)(cand, capacity)
+    want = jnp.nonzero(cand, size=capacity, fill_value=n - 1)
+    for g, w in zip(got, want):
+        assert g.dtype == jnp.int32
+        np.testing.assert_array_equal(np.asarray(g), np.asarray(w))
+
+
 def test_overflow_flag_instead_of_silent_drop():
     s, d, L = config(seed=4)
     want = brute_pairs(s, L, 0.1, 1.3)
