@@ -13,6 +13,7 @@ wrapped: ``L s`` is the unwrapped non-affine trajectory.
 
 from __future__ import annotations
 
+import math
 from typing import Callable, NamedTuple
 
 import jax
@@ -86,28 +87,40 @@ def maybe_rebuild(pairs: P.PairList, s, system: System, gamma, lp: ListParams,
     in ``per_pair`` follow their pairs (:func:`jamshear.pairs.carry_over`).
 
     The decision is per sample, so a sample's trajectory does not depend on which other
-    samples share its batch (or its device). Returns ``(pairs, per_pair, rebuilt)``.
+    samples share its batch (or its device), and only the samples that need it pay for a
+    build (a ``lax.cond`` per sample inside a ``lax.map``; a dense build costs ~10 ms at
+    N = 1000, ~300 steps, and in a batch of plastic samples some sample needs one every
+    few hundred steps). Returns ``(pairs, per_pair, rebuilt)``, ``rebuilt`` true when any
+    sample was rebuilt.
     """
     need = P.needs_rebuild(pairs, s, system.L, gamma, lp.r_cut, lp.skin)
     n = s.shape[-2]
+    batch = need.shape
+    diameters = jnp.broadcast_to(system.diameters, s.shape[:-1])
+    L = jnp.broadcast_to(jnp.asarray(system.L, s.dtype), batch)
+    gamma = jnp.broadcast_to(jnp.asarray(gamma, s.dtype), batch)
 
-    def select(new, old):
-        mask = need.reshape(need.shape + (1,) * (new.ndim - need.ndim))
-        return jnp.where(mask, new, old)
+    def build(args):
+        old, extra, s1, d1, L1, g1 = args
+        new = P.build_fn(s1, d1, L1, g1, lp.r_cut + lp.skin, lp.capacity)
+        new = new._replace(overflow=new.overflow | old.overflow)
+        return new, tuple(P.carry_over(old, new, v, n, fill=jnp.zeros((), v.dtype))
+                          for v in extra)
+
+    def one(args):
+        return jax.lax.cond(args[0], build, lambda a: (a[0], a[1]), args[1:])
 
     def rebuild(args):
-        old, extra = args
-        new = P.build_fn(s, system.diameters, system.L, gamma, lp.r_cut + lp.skin,
-                         lp.capacity)
-        new = new._replace(overflow=new.overflow | old.overflow)
-        extra_new = tuple(P.carry_over(old, new, v, n, fill=jnp.zeros((), v.dtype))
-                          for v in extra)
-        new = jax.tree.map(select, new, old)
-        extra_new = tuple(select(a, b) for a, b in zip(extra_new, extra))
-        return new, extra_new
+        if not batch:
+            return one(args)
+        nb = math.prod(batch)
+        flat = jax.tree.map(lambda x: x.reshape((nb,) + x.shape[len(batch):]), args)
+        out = jax.lax.map(one, flat)
+        return jax.tree.map(lambda x: x.reshape(batch + x.shape[1:]), out)
 
     any_need = jnp.any(need)
-    pairs, per_pair = jax.lax.cond(any_need, rebuild, lambda a: a, (pairs, tuple(per_pair)))
+    args = (need, pairs, tuple(per_pair), s, diameters, L, gamma)
+    pairs, per_pair = jax.lax.cond(any_need, rebuild, lambda a: (a[1], a[2]), args)
     return pairs, per_pair, any_need
 
 
