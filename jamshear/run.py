@@ -91,6 +91,12 @@ DYNAMICS = {
     "underdamped": "jamshear.dynamics.underdamped:from_config",
 }
 
+# Pair-list head-room of the time loop: every padding slot costs as much as a real pair in
+# the fixed-shape pair pass (N = 1000: 41.5 µs/step at capacity 1.34 × count, 31.3 µs at
+# 1.06 ×; benchmarks/README.md), and the candidate count of a packing changes only by a few
+# per cent under shear, so the list is sized tightly; a rebuild that finds more pairs sets
+# the overflow flag and the chunk is redone with a larger list (no pair is ever dropped).
+LIST_HEADROOM = {"factor": 1.05, "quantum": 64}
 
 SCHEMES = {
     "overdamped": "euler-fractional (SPEC §2)",
@@ -335,7 +341,7 @@ def _run(packings: Packings, config: RunConfig, *, checkpoint, resume, checkpoin
     chunk = config.chunk_steps or _auto_chunk(S, N)
 
     cap = capacity or P.suggest_capacity(
-        P.count_candidates(s0, system.L, 0.0, r_cut + config.skin))
+        P.count_candidates(s0, system.L, 0.0, r_cut + config.skin), **LIST_HEADROOM)
     factory = stepper_factory(config.dynamics)
     if resume:
         if checkpoint is None or not Path(checkpoint).exists():
@@ -429,7 +435,8 @@ def _run(packings: Packings, config: RunConfig, *, checkpoint, resume, checkpoin
                     # Re-allocate and redo the chunk: no pair is ever dropped.
                     state0, acc0 = before
                     counts = np.asarray(jax.device_get(state.pairs.count))
-                    lp = lp._replace(capacity=max(P.suggest_capacity(counts), lp.capacity + 256))
+                    lp = lp._replace(capacity=max(P.suggest_capacity(counts, **LIST_HEADROOM),
+                                                    lp.capacity + 256))
                     state0, acc0 = _reallocate(state0, acc0, system, lp, n_step)
                     before = (state0, acc0)
                 if not bool(finite):
