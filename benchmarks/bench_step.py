@@ -62,6 +62,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import reference_step as R  # noqa: E402
 
 PHI, GAMMA0, OMEGA, DT, SKIN = 0.87, 0.01, 1e-2, 0.05, 0.3
+CAPACITY = {}  # suggest_capacity keywords (``--capacity-factor``); default: the library's
 N_STEP = int(np.ceil(2 * np.pi / (OMEGA * DT)))
 DT_EFF = 2 * np.pi / (OMEGA * N_STEP)
 
@@ -137,7 +138,8 @@ def timed(fn, reps):
 def bench_row(r, d, L, b, steps, reps, variants, devices=1):
     s, system = batch(r, d, L, b)
     r_cut = float(np.max(d))
-    cap = P.suggest_capacity(P.count_candidates(s, system.L, 0.0, r_cut + SKIN))
+    cap = P.suggest_capacity(P.count_candidates(s, system.L, 0.0, r_cut + SKIN),
+                             **CAPACITY)
     lp = OD.ListParams(r_cut, SKIN, cap)
     out = {"N": len(d), "B": b, "steps": steps, "capacity": cap, "devices": devices}
     for name in variants:
@@ -204,6 +206,7 @@ def print_row(o, variants):
 
 
 def main(argv=None):
+    global SKIN
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="N = 256, 1000 and B = 1, 8 only")
     ap.add_argument("--n", type=int, nargs="+", default=None)
@@ -211,11 +214,17 @@ def main(argv=None):
     ap.add_argument("--kernel", choices=["plain", "kernel", "both"], default="both")
     ap.add_argument("--devices", type=int, default=1, help="also run B > 1 on 2 host devices")
     ap.add_argument("--reps", type=int, default=3)
+    ap.add_argument("--skin", type=float, default=SKIN, help="pair-list skin [d0]")
+    ap.add_argument("--capacity-factor", type=float, default=None,
+                    help="list capacity = factor x count (default: the library's)")
     ap.add_argument("--json", default=None, help="write all rows to this file")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     ns = a.n or ([256, 1000] if a.quick else [256, 1000, 4000])
     bs = a.b or ([1, 8] if a.quick else [1, 8, 32])
+    SKIN = a.skin
+    if a.capacity_factor is not None:
+        CAPACITY["factor"] = a.capacity_factor
     variants = ["plain", "kernel"] if a.kernel == "both" else [a.kernel]
     ndev = 2 if a.child else 1
     print(f"jax {jax.__version__}, devices {len(jax.devices())}, XLA_FLAGS="
@@ -233,7 +242,10 @@ def main(argv=None):
             print_row(o, variants)
     if a.devices > 1 and not a.child:
         child = [sys.executable, __file__, "--child", "--kernel", a.kernel, "--reps",
-                 str(a.reps), "--n", *map(str, ns), "--b", *[str(b) for b in bs if b > 1]]
+                 str(a.reps), "--skin", str(a.skin)] + (
+                     ["--capacity-factor", str(a.capacity_factor)]
+                     if a.capacity_factor is not None else []) + [
+                     "--n", *map(str, ns), "--b", *[str(b) for b in bs if b > 1]]
         env = dict(os.environ, XLA_FLAGS=TWO_DEVICES)
         print("--- 2 host devices (batch split with shard_map):", flush=True)
         res = subprocess.run(child + (["--json", a.json + ".2dev"] if a.json else []), env=env)
