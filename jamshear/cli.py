@@ -40,6 +40,12 @@ def build_parser() -> argparse.ArgumentParser:
     from jamshear import __version__
 
     parser.add_argument("--version", action="version", version=f"jamshear {__version__}")
+    parser.add_argument(
+        "--cpu-devices", type=int, default=None, metavar="N",
+        help="split the CPU into N JAX devices, e.g. one per core (batches are sharded "
+        "over devices, results are identical); sets "
+        "XLA_FLAGS=--xla_force_host_platform_device_count=N before JAX starts. "
+        "Default: JAX's own (one CPU device)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name in COMMANDS:
@@ -78,6 +84,8 @@ def main(argv=None) -> int:
     except ValueError:  # not the main thread
         old_term = None
     try:
+        if args.cpu_devices is not None:
+            _cpu_devices(args.cpu_devices)
         import jax
 
         # The command line is an application: it asks for float64 explicitly here,
@@ -109,6 +117,36 @@ def main(argv=None) -> int:
     finally:
         if old_term is not None:
             signal.signal(signal.SIGTERM, old_term)
+
+
+def _cpu_devices(n: int) -> None:
+    """Ask XLA for ``n`` host (CPU) devices; refuse when JAX already runs with another
+    count in this process or ``XLA_FLAGS`` asks for a different one."""
+    import os
+    import re
+
+    from jamshear.checks import ParameterError, check_range
+
+    check_range("cpu_devices", n, 1, 1024, integer=True)
+    flag = "--xla_force_host_platform_device_count"
+    flags = os.environ.get("XLA_FLAGS", "")
+    m = re.search(flag + r"=(\d+)", flags)
+    if m and int(m.group(1)) != n:
+        raise ParameterError(f"cpu_devices={n} conflicts with XLA_FLAGS ({m.group(0)})")
+    if not m:  # the device count must come before other flags (XLA drops it otherwise)
+        os.environ["XLA_FLAGS"] = f"{flag}={n} {flags}".strip()
+    import jax
+
+    got = len(jax.devices("cpu"))
+    if got != n:
+        if not m:  # leave the environment of this process as it was
+            if flags:
+                os.environ["XLA_FLAGS"] = flags
+            else:
+                del os.environ["XLA_FLAGS"]
+        raise ParameterError(
+            f"cpu_devices={n}: JAX already started with {got} CPU device(s) in this "
+            "process; give the option to a fresh jamshear process")
 
 
 def _signal_in(message: str):

@@ -98,15 +98,16 @@ def test_run_on_two_host_devices_equals_one_device(tmp_path, one_process):
     script = textwrap.dedent(f"""
         import sys
         from jamshear.cli import main
-        sys.exit(main(["run", {str(pk)!r}, "--gamma0", "0.02", "--omega", "0.5",
+        sys.exit(main(sys.argv[2:] + ["run", {str(pk)!r}, "--gamma0", "0.02", "--omega", "0.5",
                        "--cycles", "2", "--record-phases", "16", "--quiet",
                        "--out", sys.argv[1]]))
     """)
     outs = {}
-    for n_dev in (1, 2):
-        env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={n_dev}")
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    for n_dev in (1, 2):  # 2 devices through the command line's own --cpu-devices
         out = tmp_path / f"dev{n_dev}.h5"
-        r = subprocess.run([sys.executable, "-c", script, str(out)], env=env,
+        opt = ["--cpu-devices", "2"] if n_dev == 2 else []
+        r = subprocess.run([sys.executable, "-c", script, str(out)] + opt, env=env,
                            capture_output=True, text=True, timeout=600)
         assert r.returncode == 0, r.stderr
         outs[n_dev] = out
@@ -115,6 +116,16 @@ def test_run_on_two_host_devices_equals_one_device(tmp_path, one_process):
     with h5py.File(outs[1]) as a, h5py.File(outs[2]) as b:
         for k in ("G_storage", "G_loss", "G_storage_n", "G_loss_n"):
             np.testing.assert_allclose(b[k][()], a[k][()], rtol=1e-10, atol=0)
+
+
+def test_cpu_devices_refused_once_jax_runs_with_another_count(capsys):
+    import jax
+
+    jax.devices()  # this process has started JAX with its default single CPU device
+    assert main(["--cpu-devices", "3", "demo"]) == 2
+    assert "cpu_devices=3: JAX already started with 1 CPU device" in capsys.readouterr().err
+    assert main(["--cpu-devices", "0", "demo"]) == 2
+    assert "cpu_devices=0 is outside [1, 1024]" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("body, match", [
