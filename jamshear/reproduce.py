@@ -136,20 +136,6 @@ class Job:
         return self.cycles * steps_per_cycle(self.omega, 0.05)
 
 
-def underdamped_available() -> bool:
-    from jamshear import run as R
-
-    return "underdamped" in getattr(R, "DYNAMICS", {})
-
-
-def aqs_available() -> bool:
-    try:
-        from jamshear.aqs import run_aqs  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
 def plan(recipe: Recipe) -> list[Job]:
     """All jobs of a recipe (independent of the figures selected, so caching is too);
     jobs with equal (N, ω, n_c, samples, dynamics) are merged into one batch."""
@@ -161,13 +147,11 @@ def plan(recipe: Recipe) -> list[Job]:
                  [(phi0, g) for g in r.omega_gamma0]) for w in r.omegas]
     jobs.append(Job(["yield"], r.yield_N, r.omega, r.yield_cycles, r.yield_samples,
                     [(p, g) for p in r.phis for g in r.yield_gamma0]))
-    if aqs_available():
-        jobs.append(Job(["aqs"], r.N, 0.0, r.omega_cycles, r.samples,
-                        [(phi0, g) for g in r.omega_gamma0 if g >= 1e-3], "aqs"))
-    if underdamped_available():
-        jobs.append(Job(["underdamped"], r.N, r.omega, r.cycles, r.samples,
-                        [(p, g) for p in r.underdamped_phis
-                         for g in (r.underdamped_gamma0 or r.gamma0)], "underdamped"))
+    jobs.append(Job(["aqs"], r.N, 0.0, r.omega_cycles, r.samples,
+                    [(phi0, g) for g in r.omega_gamma0 if g >= 1e-3], "aqs"))
+    jobs.append(Job(["underdamped"], r.N, r.omega, r.cycles, r.samples,
+                    [(p, g) for p in r.underdamped_phis
+                     for g in (r.underdamped_gamma0 or r.gamma0)], "underdamped"))
     merged: dict[tuple, Job] = {}
     for j in jobs:
         k = (j.N, j.omega, j.cycles, j.samples, j.dynamics)

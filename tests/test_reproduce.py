@@ -67,8 +67,7 @@ def test_figure_selection():
 def test_tiny_writes_every_figure_and_reuses_runs(tmp_path_factory, capsys):
     d = tiny_dir(tmp_path_factory)
     first = float((d / "first_seconds").read_text()) if (d / "first_seconds").exists() else None
-    expected = [f for f in RP.FIGURES
-                if f != "figS_underdamped" or RP.underdamped_available()]
+    expected = list(RP.FIGURES)
     for f in expected:
         assert (d / f"{f}.png").stat().st_size > 5000, f
     report = (d / "report.md").read_text()
