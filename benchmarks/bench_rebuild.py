@@ -120,7 +120,7 @@ def cycle_row(n, b):
             out[name] = (time.perf_counter() - t, int(res[1]), np.asarray(res[2]))
     finally:
         OD.maybe_rebuild = shipped
-    (t1, k1, s1), (t2, k2, s2) = out["per-sample"], out["whole-batch"]
+    (t1, k1, s1), (t2, _, s2) = out["per-sample"], out["whole-batch"]
     print(f"cycle N={n:5d} B={b:3d} ({BS.N_STEP} steps, {k1} steps with a rebuild): "
           f"per-sample {t1:6.1f} s | whole-batch {t2:6.1f} s | x{t2 / t1:.2f} | "
           f"identical Σσ: {bool(np.array_equal(s1, s2))}", flush=True)
