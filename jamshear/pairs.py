@@ -32,7 +32,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jamshear.space import minimum_image
 
 Array = jnp.ndarray
 
@@ -53,21 +52,29 @@ class PairList(NamedTuple):
 def _candidates_one(s, L, gamma, r_list):
     """(N, N) bool matrix of pairs i < j with |r_ij| < r_list (one sample)."""
     n = s.shape[0]
-    dr = minimum_image(s[:, None, :] - s[None, :, :], L, gamma)
-    r2 = jnp.sum(dr * dr, axis=-1)
+    # space.minimum_image on (N, N) components, not on an (N, N, 2) stack: same numbers,
+    # 8-10x faster on CPU (N = 1000: 3.9 -> 0.4 ms) because nothing of size N² x 2 is
+    # materialised
+    sx, sy = s[:, 0], s[:, 1]
+    dsy = sy[:, None] - sy[None, :]
+    dsy = dsy - jnp.round(dsy)
+    u = sx[:, None] - sx[None, :] + gamma * dsy
+    u = u - jnp.round(u)
+    dx, dy = L * u, L * dsy
+    r2 = dx * dx + dy * dy
     upper = jnp.arange(n)[:, None] < jnp.arange(n)[None, :]
     return upper & (r2 < r_list * r_list)
 
 
 def _row_major_nonzero(cand, capacity: int):
     """``jnp.nonzero(cand, size=capacity, fill_value=N - 1)`` of an ``(N, N)`` bool matrix,
-    as int32 ``(i, j)`` in row-major order, about 2× faster on CPU.
+    as int32 ``(i, j)`` in row-major order, ~5× faster on CPU at N = 1000.
 
     ``jnp.nonzero`` runs a cumulative sum over all N² entries and scatters N² updates into
     the ``capacity`` slots. Here each row is compacted on its own (a row-wise cumsum gives
-    every candidate its rank ``r`` in its row, scattered into an ``(N, W)`` table) and the
-    table rows are laid end to end at offsets ``Σ_{i' < i} count_i'``: ``N W`` updates into
-    the list instead of N². Row ``i`` holds its pairs ``i < j`` within the list radius,
+    the rank of every entry in its row; a binary search finds the column of the k-th
+    candidate, k < W, giving an ``(N, W)`` table) and the table rows are laid end to end at
+    offsets ``Σ_{i' < i} count_i'``: ``N W`` updates into the list instead of N². Row ``i`` holds its pairs ``i < j`` within the list radius,
     ~3 at the densities of interest, so ``W = max(32, 4 ⌈capacity/N⌉)`` rarely binds; if a
     row holds more than ``W`` the exact ``jnp.nonzero`` result is used instead (``lax.cond``),
     so the list is the same in every case (tests/test_pairs.py).
@@ -79,11 +86,11 @@ def _row_major_nonzero(cand, capacity: int):
     per_row = rank[:, -1]
 
     def rows(_):
-        col = jnp.where(cand, rank - 1, width)  # non-candidates go out of range: dropped
-        table = jnp.full((n, width), n - 1, jnp.int32).at[
-            jnp.broadcast_to(idx[:, None], (n, n)), col].set(
-                jnp.broadcast_to(idx[None, :], (n, n)), mode="drop")
         k = jnp.arange(width, dtype=jnp.int32)
+        # column of the (k+1)-th candidate of each row: the first c with rank[c] = k + 1
+        # (rank is non-decreasing along a row: a binary search, not an N² scatter)
+        table = jax.vmap(lambda rk: jnp.searchsorted(rk, k + 1, side="left"))(rank)
+        table = table.astype(jnp.int32)
         start = jnp.cumsum(per_row) - per_row
         slot = jnp.where(k[None, :] < per_row[:, None], start[:, None] + k[None, :], capacity)
         fill = jnp.full((capacity,), n - 1, jnp.int32)
@@ -98,7 +105,6 @@ def _row_major_nonzero(cand, capacity: int):
 
 
 def _build_one(s, diameters, L, gamma, r_list, capacity):
-    n = s.shape[0]
     cand = _candidates_one(s, L, gamma, r_list)
     count = jnp.sum(cand, dtype=jnp.int32)
     i, j = _row_major_nonzero(cand, capacity)

@@ -80,6 +80,18 @@ def test_build_batched_and_count_candidates():
     assert cap >= 1.3 * counts.max() and cap % 256 == 0
 
 
+@pytest.mark.parametrize("gamma", [0.0, 0.37, -0.5])
+def test_candidates_equal_minimum_image_distances(gamma):
+    from jamshear.space import minimum_image
+
+    s, d, L = config(n=80, seed=3)
+    s = jnp.asarray(s)
+    dr = minimum_image(s[:, None, :] - s[None, :, :], L, gamma)
+    r2 = jnp.sum(dr * dr, axis=-1)
+    want = np.triu(np.asarray(r2 < 1.3**2), k=1)
+    np.testing.assert_array_equal(np.asarray(P._candidates_one(s, L, gamma, 1.3)), want)
+
+
 @pytest.mark.parametrize("n,density,capacity", [
     (50, 0.1, 300),   # the row-wise path, padding at the end
     (50, 0.1, 40),    # more candidates than capacity: truncated like jnp.nonzero
