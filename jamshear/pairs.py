@@ -18,9 +18,11 @@ this bound. A build that finds more pairs than the capacity sets the sticky ``ov
 flag instead of dropping pairs silently; the runner then re-allocates and redoes the
 chunk.
 
-The build is a dense O(N²) search per sample (``lax.map`` over samples to bound memory):
-rebuilds are rare under oscillatory shear (the absorbing state barely moves), and for
-N ≤ 4000 one build costs milliseconds to a fraction of a second.
+The build is a dense O(N²) search per sample (``lax.map`` over samples to bound memory)
+with a row-wise compaction (:func:`_row_major_nonzero`): rebuilds are rare under
+oscillatory shear (the absorbing state barely moves; a plastic sample at γ0 = 0.1 needs
+~10 per cycle of 12 566 steps), and one build costs ~5 ms at N = 1000 on one CPU core
+(``benchmarks/bench_rebuild.py``); the time loop rebuilds only the samples that need it.
 """
 
 from __future__ import annotations

@@ -286,8 +286,9 @@ def run(packings: Packings, config: RunConfig, *, checkpoint: str | Path | None 
         ``checkpoint_interval`` seconds, at the end, and on SIGINT/SIGTERM).
       resume: continue from ``checkpoint`` (must match packings and config).
       check_dt: refuse Δt beyond the Euler stability limit (power iteration, 200 HVPs).
-      capacity: initial pairs per sample (default: 1.3 × the count at the start, in
-        multiples of 256); overflow is detected and the chunk redone with more.
+      capacity: initial pairs per sample (default: ``LIST_HEADROOM``, 1.05 × the count
+        at the start in multiples of 64); overflow is detected and the chunk redone
+        with more.
       devices: devices to shard the sample axis over (default: all local devices);
         the batch is padded with copies of its last sample to a multiple of their
         number and the padding is dropped from the results.
