@@ -38,9 +38,12 @@ from jamshear.checks import ParameterError
 
 PUBLISHED_PHI_J = 0.841
 PHIS = (0.870, 0.860, 0.850, 0.845)
-# Measured on the shared 2-core CPU (load ~7): cost per particle-step, per step and per
-# recorded phase per particle (the runner's host-side observation), in seconds.
-CPU_COST = {"particle_step": 2.5e-6, "step": 1e-3, "record_particle": 2e-4}
+# Wall seconds on one device (one core of the 2-core CPU, quiet machine): per sample
+# per step, per particle per step, and per particle per recorded phase (host-side
+# observation); fitted to the quick-scale runs with ``jamshear --cpu-devices 2``
+# (N = 256, B = 56 per device: 18.6 µs per sample-step; N = 1000, B = 48: 58 µs,
+# production chunk with the stress and Fourier sums and list rebuilds included).
+CPU_COST = {"sample_step": 5e-6, "particle_step": 5.3e-8, "record_particle": 1e-6}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -184,8 +187,9 @@ def needed_jobs(jobs: list[Job], figures, recipe: Recipe | None = None,
     return sel
 
 
-def estimate(job: Job, recipe: Recipe) -> dict:
-    """Particle-steps and a CPU time estimate (``CPU_COST``) of one job."""
+def estimate(job: Job, recipe: Recipe, devices: int = 1) -> dict:
+    """Particle-steps and a wall-time estimate (``CPU_COST``) of one job whose samples
+    are split over ``devices`` CPU devices (cores)."""
     S = job.samples * len(job.groups)
     if job.dynamics == "aqs":
         steps = job.cycles * recipe.aqs_steps * 100  # ~100 minimiser iterations per step
@@ -194,7 +198,8 @@ def estimate(job: Job, recipe: Recipe) -> dict:
         steps = job.steps()
         records = 2 * recipe.record_phases
     ps = S * job.N * steps
-    sec = (ps * CPU_COST["particle_step"] + steps * CPU_COST["step"]
+    per_device = -(-S // max(1, devices))
+    sec = (steps * per_device * (CPU_COST["sample_step"] + job.N * CPU_COST["particle_step"])
            + records * S * job.N * CPU_COST["record_particle"])
     return {"samples": S, "steps": steps, "particle_steps": ps, "cpu_seconds": sec}
 
@@ -399,7 +404,10 @@ def reproduce(scale: str = "tiny", out="reproduce", figures=None, *, yes: bool =
         missing = [k for k in FIGURES[f][0] if not any(k in j.kinds for j in jobs)]
         if missing:
             skipped[f] = f"needs {missing}, not available in this jamshear"
-    est = {j.name: estimate(j, recipe) for j in todo}
+    import jax
+
+    devices = jax.local_device_count()
+    est = {j.name: estimate(j, recipe, devices) for j in todo}
     new = [j for j in todo if not cached(j, recipe, out)]
     total = sum(est[j.name]["cpu_seconds"] for j in new)
     log(f"scale {recipe.scale}: {len(todo)} runs ({len(todo) - len(new)} cached), "
@@ -407,10 +415,11 @@ def reproduce(scale: str = "tiny", out="reproduce", figures=None, *, yes: bool =
     for j in todo:
         e = est[j.name]
         log(f"  {j.name:40s} {e['samples']:4d} samples  {e['steps']:.3g} steps  "
-            f"{e['particle_steps']:.3g} particle-steps  ~{e['cpu_seconds'] / 60:.1f} CPU-min"
+            f"{e['particle_steps']:.3g} particle-steps  ~{e['cpu_seconds'] / 60:.1f} min"
             + ("  [cached]" if j not in new else ""))
-    log(f"estimated cost of the new runs: ~{total / 60:.1f} min on the 2-core CPU "
-        f"(CPU_COST {CPU_COST}); a GPU is much faster for large batches")
+    log(f"estimated wall time of the new runs: ~{total / 60:.1f} min on {devices} "
+        f"device(s) at the CPU cost of CPU_COST {CPU_COST} (one core per device; "
+        "jamshear --cpu-devices N uses N cores); a GPU is much faster for large batches")
     result = {"figures": {}, "skipped": skipped, "runs": [], "new_runs": 0,
               "estimate": est, "report": None}
     if not yes:

@@ -499,7 +499,7 @@ def write_report(path, recipe, ctx, result, sections):
                                    [(k, str(v)) for k, v in dataclasses.asdict(recipe).items()]),
              f"\nφ_J = {ctx.phi_j:.4f} ({ctx.phi_j_note}).\n", "## Runs\n",
              _table(["run", "used for", "samples", "steps", "particle-steps",
-                     "estimated CPU min", "wall s", "this call"],
+                     "estimated min", "wall s", "this call"],
                     [(r["name"], ",".join(r["kinds"]), r["samples"], r["steps"],
                       f"{r['particle_steps']:.3g}", r["cpu_seconds"] / 60, r["wall_seconds"],
                       "ran" if r["new"] else "cached") for r in result["runs"]])]

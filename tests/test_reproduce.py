@@ -48,7 +48,7 @@ def test_paper_scale_only_prints_the_estimate(tmp_path, capsys):
     out = tmp_path / "paper"
     assert main(["reproduce", "--scale", "paper", "--out", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "estimated cost" in text and "--yes" in text
+    assert "estimated wall time" in text and "--yes" in text
     assert not out.exists()
 
 
