@@ -5,7 +5,10 @@ Runs the production chunk of ``jamshear.run`` (overdamped step + stress harmonic
 work of every cycle but the last) on B packings at φ = 0.87 (random positions relaxed with FIRE
 to max|F| ≤ 1e-6: unrelaxed overlaps would move particles so fast that the pair list is
 rebuilt every few steps, which no production run does), sharded over all local devices
-exactly as ``jamshear run`` does. Compile time is reported apart.
+exactly as ``jamshear run`` does. Compile time is reported apart. ``--order`` times the
+chunk's two loop orders (``_make_chunk(order=...)``: ``steps`` = the whole batch one
+step at a time, ``samples`` = each sample through the whole chunk in turn, the CPU
+default) in the same process.
 
     python benchmarks/bench_ensemble.py                    # default device(s)
     XLA_FLAGS=--xla_force_host_platform_device_count=2 python benchmarks/bench_ensemble.py
@@ -37,7 +40,7 @@ PAPER_GAMMA0 = 12  # 1e-3 … 1e-1, log-spaced, as read off the figure
 PAPER_STEPS = 20 * math.ceil(2 * math.pi / (1e-4 * 0.05))
 
 
-def measure(n: int, batch: int, steps: int, mesh):
+def measure(n: int, batch: int, steps: int, mesh, order=None):
     diam = np.broadcast_to(bidisperse_diameters(n), (batch, n)).copy()
     L = box_side(diam, np.full(batch, 0.87))
     s = np.asarray(jax.random.uniform(jax.random.PRNGKey(0), (1, n, 2), jnp.float64))
@@ -45,14 +48,14 @@ def measure(n: int, batch: int, steps: int, mesh):
     s = np.repeat(r / L[:1, None, None], batch, axis=0)
     n_step = math.ceil(2 * math.pi / (1e-2 * 0.05))
     dt_eff = 2 * math.pi / (1e-2 * n_step)
-    cap = P.suggest_capacity(P.count_candidates(s, L, 0.0, 1.3))
+    cap = P.suggest_capacity(P.count_candidates(s, L, 0.0, 1.3), **R.LIST_HEADROOM)
     lp = ListParams(1.0, 0.3, cap)
     system = System(jnp.asarray(L), jnp.asarray(diam), jnp.full(batch, 0.01),
                     jnp.ones(batch), jnp.ones(batch))
     cfg = R.make_config(0.01, 1e-2, samples=batch, cycles=20)
     state = overdamped(n_step, dt_eff, lp).init(jnp.asarray(s), system)
     acc = A.init(batch, n, cap, cfg.K)
-    chunk = R._make_chunk(n_step, dt_eff, lp, cfg, False, mesh)
+    chunk = R._make_chunk(n_step, dt_eff, lp, cfg, False, mesh, order)
     t0 = time.perf_counter()
     out = chunk(state, acc, system, 2)
     jax.block_until_ready(out)
@@ -70,6 +73,9 @@ def main():
     ap.add_argument("--batches", type=int, nargs="+", default=[1, 8, 32])
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--samples", type=int, default=20, help="samples per (φ, γ0) in the projection")
+    ap.add_argument("--order", nargs="+", default=[None], choices=[None, "steps", "samples"],
+                    type=lambda x: None if x == "default" else x,
+                    help="loop orders to time (default: the platform's default only)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     mesh = R.batch_mesh()
@@ -77,11 +83,13 @@ def main():
     rows = []
     for b in args.batches:
         b_eff = b + (-b) % len(devs)
-        c, per_step = measure(args.n, b_eff, args.steps, mesh)
-        rate = b_eff * args.n / per_step
-        rows.append({"N": args.n, "B": b_eff, "compile_s": c, "step_us": per_step * 1e6,
-                     "per_sample_step_us": per_step * 1e6 / b_eff,
-                     "particle_steps_per_s": rate})
+        for order in args.order:
+            c, per_step = measure(args.n, b_eff, args.steps, mesh, order)
+            rate = b_eff * args.n / per_step
+            rows.append({"N": args.n, "B": b_eff, "order": order or "default",
+                         "compile_s": c, "step_us": per_step * 1e6,
+                         "per_sample_step_us": per_step * 1e6 / b_eff,
+                         "particle_steps_per_s": rate})
     best = max(rows, key=lambda r: r["particle_steps_per_s"])
     total = PAPER_PHI * PAPER_GAMMA0 * args.samples * PAPER_STEPS * args.n
     proj_h = total / best["particle_steps_per_s"] / 3600
@@ -93,10 +101,10 @@ def main():
         print(json.dumps(report, indent=2))
         return
     print(f"devices: {report['devices']}")
-    print(f"{'N':>6} {'B':>5} {'compile s':>10} {'µs/step':>10} {'µs/step/sample':>15} "
+    print(f"{'N':>6} {'B':>5} {'order':>8} {'compile s':>10} {'µs/step':>10} {'µs/step/sample':>15} "
           f"{'particle-steps/s':>17}")
     for r in rows:
-        print(f"{r['N']:>6} {r['B']:>5} {r['compile_s']:>10.2f} {r['step_us']:>10.1f} "
+        print(f"{r['N']:>6} {r['B']:>5} {r['order']:>8} {r['compile_s']:>10.2f} {r['step_us']:>10.1f} "
               f"{r['per_sample_step_us']:>15.2f} {r['particle_steps_per_s']:>17.3e}")
     print(f"paper-scale Fig. 2 sweep ({report['paper_fig2']['runs']} runs × "
           f"{PAPER_STEPS:.3g} steps × N={args.n}): {proj_h:.1f} h at the best rate above")

@@ -42,10 +42,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"jamshear {__version__}")
     parser.add_argument(
         "--cpu-devices", type=int, default=None, metavar="N",
-        help="split the CPU into N JAX devices, e.g. one per core (batches are sharded "
-        "over devices, results are identical); sets "
-        "XLA_FLAGS=--xla_force_host_platform_device_count=N before JAX starts. "
-        "Default: JAX's own (one CPU device)")
+        help="split the CPU into N JAX devices of one thread each, e.g. one per core "
+        "(batches are sharded over devices, results are identical); sets XLA_FLAGS="
+        "'--xla_force_host_platform_device_count=N --xla_cpu_multi_thread_eigen=false "
+        "intra_op_parallelism_threads=1' before JAX starts. Default: JAX's own (one "
+        "multi-threaded CPU device)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name in COMMANDS:
@@ -133,8 +134,12 @@ def _cpu_devices(n: int) -> None:
     m = re.search(flag + r"=(\d+)", flags)
     if m and int(m.group(1)) != n:
         raise ParameterError(f"cpu_devices={n} conflicts with XLA_FLAGS ({m.group(0)})")
-    if not m:  # the device count must come before other flags (XLA drops it otherwise)
-        os.environ["XLA_FLAGS"] = f"{flag}={n} {flags}".strip()
+    if not m:  # the device count must come before other flags (XLA drops it otherwise);
+        # one thread per device: the pair pass is scatter-bound and XLA's intra-op thread
+        # pool only adds contention (benchmarks/README.md)
+        one = ("--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+               if "intra_op_parallelism_threads" not in flags else "")
+        os.environ["XLA_FLAGS"] = " ".join(x for x in (f"{flag}={n}", flags, one) if x)
     import jax
 
     got = len(jax.devices("cpu"))

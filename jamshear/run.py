@@ -127,11 +127,28 @@ class RunFault(RuntimeError):
 
 
 def _make_chunk(n_step: int, dt_eff: float, lp: ListParams, config: RunConfig,
-                measure: bool, mesh=None):
+                measure: bool, mesh=None, order: str | None = None):
+    """Jitted ``(state, acc, system, nsteps) -> (state, acc, finite, overflow)``.
+
+    ``order`` is the loop order over (samples, steps): ``"steps"`` advances the whole
+    batch one step at a time; ``"samples"`` advances each sample through the whole chunk
+    in turn (``lax.map`` over samples around the step loop). Samples are independent
+    (per-sample list rebuilds), so both give the same numbers; on a CPU ``"samples"``
+    keeps one sample's ~0.1 MB of state in cache across the chunk instead of streaming
+    the batch's MBs every step (N = 1000, B = 8, one thread: 34.6 instead of 65.9 µs per
+    sample-step, ``benchmarks/bench_ensemble.py --order``); on a GPU ``"steps"`` keeps
+    the batch parallel. Default (None): ``"samples"`` on CPU devices.
+    """
     stepper = stepper_factory(config.dynamics)(n_step, dt_eff, lp, config)
     K = config.K
+    if order is None:
+        platform = (mesh.devices.flat[0].platform if mesh is not None
+                    else jax.default_backend())
+        order = "samples" if platform == "cpu" else "steps"
+    if order not in ("samples", "steps"):
+        raise ParameterError(f"order={order!r} is not one of ['samples', 'steps']")
 
-    def chunk(state, acc, system: System, nsteps):
+    def advance(state, acc, system: System, nsteps):
         def body(_, carry):
             state, acc = carry
             theta = (2 * jnp.pi / n_step) * jnp.mod(state.step, n_step)
@@ -151,7 +168,28 @@ def _make_chunk(n_step: int, dt_eff: float, lp: ListParams, config: RunConfig,
                     cos_k[0])
             return state, acc
 
-        state, acc = jax.lax.fori_loop(0, nsteps, body, (state, acc))
+        return jax.lax.fori_loop(0, nsteps, body, (state, acc))
+
+    def by_sample(state, acc, system: System, nsteps):
+        # leaves without a sample axis (the global step count) are shared, not mapped
+        leaves, tree = jax.tree.flatten((state, acc, system))
+        batched = [jnp.ndim(x) > 0 for x in leaves]
+
+        def one(xs):
+            it = iter(xs)
+            full = [next(it)[None] if b else x for x, b in zip(leaves, batched)]
+            st, ac, sy = jax.tree.unflatten(tree, full)
+            out = jax.tree.leaves(advance(st, ac, sy, nsteps))
+            return [x[0] if jnp.ndim(x) > 0 else x for x in out]
+
+        out = jax.lax.map(one, [x for x, b in zip(leaves, batched) if b])
+        n_out = len(jax.tree.leaves((state, acc)))
+        out = [x if b else x[0] for x, b in zip(out, batched[:n_out])]
+        return jax.tree.unflatten(jax.tree.structure((state, acc)), out)
+
+    def chunk(state, acc, system: System, nsteps):
+        step = by_sample if order == "samples" and state.s.shape[0] > 1 else advance
+        state, acc = step(state, acc, system, nsteps)
         finite = jnp.all(jnp.isfinite(state.s))
         overflow = jnp.any(state.pairs.overflow)
         if mesh is not None:  # flags are global over the shards
