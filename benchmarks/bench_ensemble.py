@@ -40,17 +40,36 @@ PAPER_GAMMA0 = 12  # 1e-3 … 1e-1, log-spaced, as read off the figure
 PAPER_STEPS = 20 * math.ceil(2 * math.pi / (1e-4 * 0.05))
 
 
-def measure(n: int, batch: int, steps: int, mesh, order=None):
-    diam = np.broadcast_to(bidisperse_diameters(n), (batch, n)).copy()
-    L = box_side(diam, np.full(batch, 0.87))
-    s = np.asarray(jax.random.uniform(jax.random.PRNGKey(0), (1, n, 2), jnp.float64))
-    r = relax(s * L[:1, None, None], diam[:1], L[:1], ftol=1e-6).positions
-    s = np.repeat(r / L[:1, None, None], batch, axis=0)
+def from_run(path, batch: int):
+    """The first ``batch`` samples of a run file: final positions, diameters, L, γ0 — a
+    production batch (mixed φ and γ0, absorbing and plastic samples alike)."""
+    import h5py
+
+    with h5py.File(path) as f:
+        if batch > f["gamma0"].shape[0]:
+            raise SystemExit(f"--from-run: {path} has {f['gamma0'].shape[0]} samples < {batch}")
+        sel = slice(0, batch)
+        L = f["box_size"][sel]
+        return (f["final_positions"][sel] / L[:, None, None], f["diameters"][sel], L,
+                f["gamma0"][sel])
+
+
+def measure(n: int, batch: int, steps: int, mesh, order=None, run_file=None):
+    if run_file is not None:
+        s, diam, L, gamma0 = from_run(run_file, batch)
+        n = s.shape[1]
+    else:
+        diam = np.broadcast_to(bidisperse_diameters(n), (batch, n)).copy()
+        L = box_side(diam, np.full(batch, 0.87))
+        s = np.asarray(jax.random.uniform(jax.random.PRNGKey(0), (1, n, 2), jnp.float64))
+        r = relax(s * L[:1, None, None], diam[:1], L[:1], ftol=1e-6).positions
+        s = np.repeat(r / L[:1, None, None], batch, axis=0)
+        gamma0 = np.full(batch, 0.01)
     n_step = math.ceil(2 * math.pi / (1e-2 * 0.05))
     dt_eff = 2 * math.pi / (1e-2 * n_step)
     cap = P.suggest_capacity(P.count_candidates(s, L, 0.0, 1.3), **R.LIST_HEADROOM)
     lp = ListParams(1.0, 0.3, cap)
-    system = System(jnp.asarray(L), jnp.asarray(diam), jnp.full(batch, 0.01),
+    system = System(jnp.asarray(L), jnp.asarray(diam), jnp.asarray(gamma0),
                     jnp.ones(batch), jnp.ones(batch))
     cfg = R.make_config(0.01, 1e-2, samples=batch, cycles=20)
     state = overdamped(n_step, dt_eff, lp).init(jnp.asarray(s), system)
@@ -76,15 +95,23 @@ def main():
     ap.add_argument("--order", nargs="+", default=[None], choices=[None, "steps", "samples"],
                     type=lambda x: None if x == "default" else x,
                     help="loop orders to time (default: the platform's default only)")
+    ap.add_argument("--from-run", default=None, metavar="RUN.h5",
+                    help="start from the final state of a run file's first B samples "
+                    "(its φ, γ0 and N) instead of copies of one packing at γ0 = 0.01")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
+    if args.from_run:
+        import h5py
+
+        with h5py.File(args.from_run) as f:
+            args.n = f["diameters"].shape[1]
     mesh = R.batch_mesh()
     devs = jax.local_devices()
     rows = []
     for b in args.batches:
         b_eff = b + (-b) % len(devs)
         for order in args.order:
-            c, per_step = measure(args.n, b_eff, args.steps, mesh, order)
+            c, per_step = measure(args.n, b_eff, args.steps, mesh, order, args.from_run)
             rate = b_eff * args.n / per_step
             rows.append({"N": args.n, "B": b_eff, "order": order or "default",
                          "compile_s": c, "step_us": per_step * 1e6,
