@@ -115,7 +115,14 @@ def brackets(ctx, phis):
 
 
 def _bracket_table(phis, br, source):
-    rows = [(f"{p:.3f}", f"{lo:g}–{hi:g}" if np.isfinite(lo) else "none in range",
+    def text(lo, hi):
+        if np.isfinite(lo) and np.isfinite(hi):
+            return f"{lo:g}–{hi:g}"
+        if np.isfinite(hi):
+            return f"< {hi:g} (below the sweep)"
+        return f"> {lo:g} (above the sweep)" if np.isfinite(lo) else "none"
+
+    rows = [(f"{p:.3f}", text(lo, hi),
              "{}–{}".format(*PAPER_BRACKETS.get(round(p, 3), ("?", "?"))))
             for p, (lo, hi) in zip(phis, br)]
     return f"Yield brackets from the {source}:\n\n" + _table(

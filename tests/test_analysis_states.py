@@ -58,8 +58,12 @@ def test_yield_bracket():
     f = np.array([0.0, 1.0, 0.75, 1.0, 0.25])
     lo, hi = states.yield_bracket(g, f)
     assert float(lo) == 0.04 and float(hi) == 0.05
-    lo, hi = states.yield_bracket(g, np.ones(5))
-    assert np.isnan(lo) and np.isnan(hi)
+    lo, hi = states.yield_bracket(g, np.ones(5))  # never plastic: γ_c above the sweep
+    assert float(lo) == 0.08 and np.isnan(hi)
+    # mostly plastic from the smallest amplitude on (a re-entrant absorbing point above
+    # does not make a bracket): γ_c below the sweep
+    lo, hi = states.yield_bracket(g, np.array([0.0, 0.25, 0.5, 0.0, 0.0]))
+    assert np.isnan(lo) and float(hi) == 0.01
 
 
 def test_n_cc_and_toggle_counting():

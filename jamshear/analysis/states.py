@@ -69,7 +69,9 @@ def yield_bracket(gamma0, fraction_absorbing, threshold: float = 0.5):
 
     After sorting by γ0, ``lo`` is the last γ0 with absorbing fraction ``≥ threshold``
     before the first drop below it and ``hi`` the γ0 of that drop (the paper's
-    "0.04 < γ_c < 0.08"). ``(nan, nan)`` if the fraction never crosses the threshold.
+    "0.04 < γ_c < 0.08"). One-sided when the sweep does not contain the crossing:
+    ``(nan, γ0_min)`` (γ_c below the sweep: already its smallest amplitude is mostly
+    plastic) and ``(γ0_max, nan)`` (γ_c above it: never mostly plastic).
 
     Args:
       gamma0: ``(G,)``; fraction_absorbing: ``(G,)`` in [0, 1].
@@ -83,4 +85,8 @@ def yield_bracket(gamma0, fraction_absorbing, threshold: float = 0.5):
     found = jnp.any(cross)
     i = jnp.argmax(cross)
     nan = jnp.asarray(jnp.nan, g.dtype)
-    return jnp.where(found, g[i], nan), jnp.where(found, g[i + 1], nan)
+    below_sweep = ~above[0]
+    above_sweep = ~found & above[-1]
+    lo = jnp.where(found & ~below_sweep, g[i], jnp.where(above_sweep, g[-1], nan))
+    hi = jnp.where(below_sweep, g[0], jnp.where(found, g[i + 1], nan))
+    return lo, hi
