@@ -11,6 +11,7 @@ uninterrupted one (bit-identical results).
 
 from __future__ import annotations
 
+import os
 import signal
 import time
 from pathlib import Path
@@ -135,16 +136,20 @@ def _make_chunk(n_step: int, dt_eff: float, lp: ListParams, config: RunConfig,
     in turn (``lax.map`` over samples around the step loop). Samples are independent
     (per-sample list rebuilds), so both give the same numbers; on a CPU ``"samples"``
     keeps one sample's ~0.1 MB of state in cache across the chunk instead of streaming
-    the batch's MBs every step (N = 1000, B = 8, one thread: 34.6 instead of 65.9 µs per
-    sample-step, ``benchmarks/bench_ensemble.py --order``); on a GPU ``"steps"`` keeps
-    the batch parallel. Default (None): ``"samples"`` on CPU devices.
+    the batch's state every step: with one thread per device (``jamshear --cpu-devices``)
+    N = 1000, B = 8 takes 34.3 instead of 42.9 µs per sample-step; with XLA's default
+    multi-threaded CPU device ``"steps"`` is faster (35.8 vs 53.0: the thread pool works
+    across the batch), as on a GPU (``benchmarks/bench_ensemble.py --order``). Default
+    (None): ``"samples"`` on CPU devices pinned to one thread
+    (``intra_op_parallelism_threads=1`` in ``XLA_FLAGS``), else ``"steps"``.
     """
     stepper = stepper_factory(config.dynamics)(n_step, dt_eff, lp, config)
     K = config.K
     if order is None:
         platform = (mesh.devices.flat[0].platform if mesh is not None
                     else jax.default_backend())
-        order = "samples" if platform == "cpu" else "steps"
+        one_thread = "intra_op_parallelism_threads=1" in os.environ.get("XLA_FLAGS", "")
+        order = "samples" if platform == "cpu" and one_thread else "steps"
     if order not in ("samples", "steps"):
         raise ParameterError(f"order={order!r} is not one of ['samples', 'steps']")
 
