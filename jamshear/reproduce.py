@@ -39,11 +39,13 @@ from jamshear.checks import ParameterError
 PUBLISHED_PHI_J = 0.841
 PHIS = (0.870, 0.860, 0.850, 0.845)
 # Wall seconds on one device (one core of the 2-core CPU, quiet machine): per sample
-# per step, per particle per step, and per particle per recorded phase (host-side
-# observation); fitted to the quick-scale runs with ``jamshear --cpu-devices 2``
-# (N = 256, B = 56 per device: 18.6 µs per sample-step; N = 1000, B = 48: 58 µs,
-# production chunk with the stress and Fourier sums and list rebuilds included).
-CPU_COST = {"sample_step": 5e-6, "particle_step": 5.3e-8, "record_particle": 1e-6}
+# per step, per particle per step, per particle per recorded phase (host-side
+# observation), and per sample per AQS strain step (FIRE to 1e-12, ~1000 iterations);
+# fitted to the quick-scale runs with ``jamshear --cpu-devices 2`` (N = 256, B = 56 per
+# device: 18.6 µs per sample-step; N = 1000, B = 48: 48 µs, production chunk with the
+# stress sums and list rebuilds included; AQS N = 256: 876 s for 8 samples × 2000 steps).
+CPU_COST = {"sample_step": 5e-6, "particle_step": 4.3e-8, "record_particle": 1e-6,
+            "aqs_step": 0.055}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -191,12 +193,13 @@ def estimate(job: Job, recipe: Recipe, devices: int = 1) -> dict:
     """Particle-steps and a wall-time estimate (``CPU_COST``) of one job whose samples
     are split over ``devices`` CPU devices (cores)."""
     S = job.samples * len(job.groups)
-    if job.dynamics == "aqs":
-        steps = job.cycles * recipe.aqs_steps * 100  # ~100 minimiser iterations per step
-        records = 0
-    else:
-        steps = job.steps()
-        records = 2 * recipe.record_phases
+    if job.dynamics == "aqs":  # one device, samples vmapped; cost ∝ N (FIRE iterations)
+        steps = job.cycles * recipe.aqs_steps
+        ps = S * job.N * steps
+        sec = steps * S * CPU_COST["aqs_step"] * job.N / 256
+        return {"samples": S, "steps": steps, "particle_steps": ps, "cpu_seconds": sec}
+    steps = job.steps()
+    records = 2 * recipe.record_phases
     ps = S * job.N * steps
     per_device = -(-S // max(1, devices))
     sec = (steps * per_device * (CPU_COST["sample_step"] + job.N * CPU_COST["particle_step"])
