@@ -15,7 +15,8 @@ Scales (docs/reproduce.md):
   (tests, CI, notebooks). Physics is only indicative (finite size, short n_c).
 * ``quick``: N = 256, 4 samples, ω = 1e-2 (and 1e-3 for the frequency figures),
   n_c = 20; the yield runs at N = 1000, n_c = 100 (the issue measured that N = 256
-  stays absorbing far above the paper's γ_c). Hours on a 2-core CPU: see the estimate.
+  stays absorbing far above the paper's γ_c). ~80 min on a 2-core CPU with
+  ``jamshear --cpu-devices 2`` (55 of them the N = 1000 yield runs; docs/reproduce.md).
 * ``paper``: N = 1000, ω = 1e-4 (1e-3…1e-5 for the frequency figures), n_c = 20 and
   100 for yielding: a GPU job; only the estimate is printed unless ``yes=True``.
 
