@@ -70,7 +70,7 @@ def _candidates_one(s, L, gamma, r_list):
 
 def _row_major_nonzero(cand, capacity: int):
     """``jnp.nonzero(cand, size=capacity, fill_value=N - 1)`` of an ``(N, N)`` bool matrix,
-    as int32 ``(i, j)`` in row-major order, ~5× faster on CPU at N = 1000.
+    as int32 ``(i, j)`` in row-major order, ~3× faster on CPU at N = 1000 (4.4 vs 12.5 ms).
 
     ``jnp.nonzero`` runs a cumulative sum over all N² entries and scatters N² updates into
     the ``capacity`` slots. Here each row is compacted on its own (a row-wise cumsum gives

@@ -88,8 +88,8 @@ def maybe_rebuild(pairs: P.PairList, s, system: System, gamma, lp: ListParams,
 
     The decision is per sample, so a sample's trajectory does not depend on which other
     samples share its batch (or its device), and only the samples that need it pay for a
-    build (a ``lax.cond`` per sample inside a ``lax.map``; a dense build costs ~10 ms at
-    N = 1000, ~300 steps, and in a batch of plastic samples some sample needs one every
+    build (a ``lax.cond`` per sample inside a ``lax.map``; a dense build costs ~5 ms at
+    N = 1000, ~150 steps, and in a batch of plastic samples some sample needs one every
     few hundred steps). Returns ``(pairs, per_pair, rebuilt)``, ``rebuilt`` true when any
     sample was rebuilt.
     """
