@@ -76,10 +76,11 @@ def _row_major_nonzero(cand, capacity: int):
     the ``capacity`` slots. Here each row is compacted on its own (a row-wise cumsum gives
     the rank of every entry in its row; a binary search finds the column of the k-th
     candidate, k < W, giving an ``(N, W)`` table) and the table rows are laid end to end at
-    offsets ``Σ_{i' < i} count_i'``: ``N W`` updates into the list instead of N². Row ``i`` holds its pairs ``i < j`` within the list radius,
-    ~3 at the densities of interest, so ``W = max(32, 4 ⌈capacity/N⌉)`` rarely binds; if a
-    row holds more than ``W`` the exact ``jnp.nonzero`` result is used instead (``lax.cond``),
-    so the list is the same in every case (tests/test_pairs.py).
+    offsets ``Σ_{i' < i} count_i'``: ``N W`` updates into the list instead of N². Row
+    ``i`` holds its pairs ``i < j`` within the list radius, ~3 at the densities of
+    interest, so ``W = max(32, 4 ⌈capacity/N⌉)`` rarely binds; if a row holds more than
+    ``W`` the exact ``jnp.nonzero`` result is used instead (``lax.cond``), so the list is
+    the same in every case (tests/test_pairs.py).
     """
     n = cand.shape[0]
     width = min(n, max(32, 4 * -(-capacity // n)))
