@@ -64,16 +64,6 @@ def whole_batch_rebuild(pairs, s, system, gamma, lp, per_pair=()):
     return pairs, per_pair, any_need
 
 
-def best_of(fn, reps):
-    jax.block_until_ready(fn())
-    best = np.inf
-    for _ in range(reps):
-        t = time.perf_counter()
-        jax.block_until_ready(fn())
-        best = min(best, time.perf_counter() - t)
-    return best
-
-
 def build_row(n, reps):
     r, d, L = BS.packing(n)
     s = jnp.asarray(r / L)
@@ -85,7 +75,7 @@ def build_row(n, reps):
     generic = jax.jit(lambda s: jnp.nonzero(P._candidates_one(s, L, 0.0, r_list), size=cap,
                                             fill_value=n - 1))
     same = all(np.array_equal(a, b) for a, b in zip(rowwise(s), generic(s)))
-    t_c, t_r, t_g = (best_of(lambda f=f: f(s), reps) for f in (cand, rowwise, generic))
+    t_c, t_r, t_g = (BS.timed(lambda f=f: f(s), reps) for f in (cand, rowwise, generic))
     print(f"build N={n:5d}: candidates {t_c * 1e3:6.2f} ms | row-wise list "
           f"{t_r * 1e3:6.2f} ms | jnp.nonzero list {t_g * 1e3:6.2f} ms | "
           f"x{t_g / t_r:.2f} | same list: {same}", flush=True)
