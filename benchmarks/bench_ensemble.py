@@ -67,7 +67,7 @@ def measure(n: int, batch: int, steps: int, mesh, order=None, run_file=None):
         gamma0 = np.full(batch, 0.01)
     n_step = math.ceil(2 * math.pi / (1e-2 * 0.05))
     dt_eff = 2 * math.pi / (1e-2 * n_step)
-    cap = P.suggest_capacity(P.count_candidates(s, L, 0.0, 1.3), **R.LIST_HEADROOM)
+    cap = P.suggest_capacity(P.count_candidates(s, L, 0.0, 1.3, diam, 0.3), **R.LIST_HEADROOM)
     lp = ListParams(1.0, 0.3, cap)
     system = System(jnp.asarray(L), jnp.asarray(diam), jnp.asarray(gamma0),
                     jnp.ones(batch), jnp.ones(batch))

@@ -68,12 +68,14 @@ def build_row(n, reps):
     r, d, L = BS.packing(n)
     s = jnp.asarray(r / L)
     r_list = float(np.max(d)) + BS.SKIN
-    cap = P.suggest_capacity(P.count_candidates(s[None], jnp.array([L]), 0.0, r_list))
-    cand = jax.jit(lambda s: P._candidates_one(s, L, 0.0, r_list))
-    rowwise = jax.jit(lambda s: P._row_major_nonzero(P._candidates_one(s, L, 0.0, r_list),
-                                                     cap))
-    generic = jax.jit(lambda s: jnp.nonzero(P._candidates_one(s, L, 0.0, r_list), size=cap,
-                                            fill_value=n - 1))
+    cap = P.suggest_capacity(P.count_candidates(s[None], jnp.array([L]), 0.0, r_list,
+                                                d[None], BS.SKIN))
+    d = jnp.asarray(d)
+    cand = jax.jit(lambda s: P._candidates_one(s, L, 0.0, r_list, d, BS.SKIN))
+    rowwise = jax.jit(lambda s: P._row_major_nonzero(
+        P._candidates_one(s, L, 0.0, r_list, d, BS.SKIN), cap))
+    generic = jax.jit(lambda s: jnp.nonzero(P._candidates_one(s, L, 0.0, r_list, d, BS.SKIN),
+                                            size=cap, fill_value=n - 1))
     same = all(np.array_equal(a, b) for a, b in zip(rowwise(s), generic(s)))
     t_c, t_r, t_g = (BS.timed(lambda f=f: f(s), reps) for f in (cand, rowwise, generic))
     print(f"build N={n:5d}: candidates {t_c * 1e3:6.2f} ms | row-wise list "
@@ -87,7 +89,8 @@ def cycle_row(n, b):
     system = system._replace(gamma0=jnp.linspace(0.01, 0.1, b))
     r_cut = float(np.max(d))
     lp = OD.ListParams(r_cut, BS.SKIN, P.suggest_capacity(
-        P.count_candidates(s, system.L, 0.0, r_cut + BS.SKIN), 1.05, 64))
+        P.count_candidates(s, system.L, 0.0, r_cut + BS.SKIN, system.diameters, BS.SKIN),
+        1.05, 64))
     shipped = OD.maybe_rebuild
     out = {}
     try:

@@ -142,8 +142,8 @@ def timed(fn, reps):
 def bench_row(r, d, L, b, steps, reps, variants, devices=1):
     s, system = batch(r, d, L, b)
     r_cut = float(np.max(d))
-    cap = P.suggest_capacity(P.count_candidates(s, system.L, 0.0, r_cut + SKIN),
-                             **CAPACITY)
+    cap = P.suggest_capacity(P.count_candidates(s, system.L, 0.0, r_cut + SKIN,
+                                                system.diameters, SKIN), **CAPACITY)
     lp = OD.ListParams(r_cut, SKIN, cap)
     out = {"N": len(d), "B": b, "steps": steps, "capacity": cap, "devices": devices}
     for name in variants:

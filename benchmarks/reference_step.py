@@ -83,16 +83,18 @@ def run_steps(s, s_ref, gamma_ref, pi, pj, dij, count, L, gamma0, k, zeta, dt, n
     return nsteps
 
 
-def build_pairs(s, diameters, L, gamma, r_list):
-    """Half pair list ``i < j`` with Lees–Edwards separation below ``r_list`` (NumPy,
-    the same rule as :func:`jamshear.pairs.build`): ``(i, j, dij)`` sorted by ``i N + j``."""
+def build_pairs(s, diameters, L, gamma, r_cut, skin):
+    """Half pair list ``i < j`` with Lees–Edwards separation below ``d_ij + skin`` (NumPy,
+    the rule of :func:`jamshear.pairs.build` with ``skin=``, ``d_ij ≤ r_cut``):
+    ``(i, j, dij)`` sorted by ``i N + j``."""
     n = s.shape[0]
     i, j = np.triu_indices(n, 1)
     ds = s[i] - s[j]
     dsy = ds[:, 1] - np.rint(ds[:, 1])
     ux = ds[:, 0] + gamma * dsy
     ux -= np.rint(ux)
-    keep = (L * ux) ** 2 + (L * dsy) ** 2 < r_list * r_list
+    rad = np.minimum(0.5 * (diameters[i] + diameters[j]) + skin, r_cut + skin)
+    keep = (L * ux) ** 2 + (L * dsy) ** 2 < rad * rad
     i, j = i[keep].astype(np.int32), j[keep].astype(np.int32)
     return i, j, 0.5 * (diameters[i] + diameters[j])
 
@@ -127,7 +129,7 @@ class Reference:
             if left:
                 g = self.gamma(self.step)
                 self.pi, self.pj, self.dij = build_pairs(self.s, self.d, self.L, g,
-                                                         self.r_cut + self.skin)
+                                                         self.r_cut, self.skin)
                 self.s_ref, self.gamma_ref = self.s.copy(), g
                 self.rebuilds += 1
         return self

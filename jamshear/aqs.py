@@ -214,7 +214,8 @@ _cycle_jit = jax.jit(_cycle, static_argnums=(5,))
 
 def _initial(s, diameters, L, k, cfg):
     zero = jnp.zeros_like(L)
-    pairs = P.build_fn(s, diameters, L, zero, cfg.lp.r_cut + cfg.lp.skin, cfg.lp.capacity)
+    pairs = P.build_fn(s, diameters, L, zero, cfg.lp.r_cut + cfg.lp.skin, cfg.lp.capacity,
+                       cfg.lp.skin)
     z = jnp.zeros(pairs.i.shape, bool)
     s, pairs, _, fm, _ = minimize(s, pairs, (z, z.astype(jnp.int32)), L, diameters, zero,
                                   k, cfg)
@@ -233,7 +234,7 @@ _initial_jit = jax.jit(_initial, static_argnums=(4,))
 
 def _rebuild_state(state: AQSState, diameters, L, lp: ListParams) -> AQSState:
     """Re-allocate the pair lists with ``lp.capacity`` (overflow), keeping per-pair data."""
-    new = P.build(state.s, diameters, L, state.gamma, lp.r_cut + lp.skin, lp.capacity)
+    new = P.build(state.s, diameters, L, state.gamma, lp.r_cut + lp.skin, lp.capacity, lp.skin)
     n = state.s.shape[-2]
     return state._replace(
         pairs=new,
@@ -285,7 +286,7 @@ def run_aqs(packings: Packings, gamma0, cycles: int, *, steps_per_cycle: int = 2
     diam = jnp.asarray(packings.diameters)
     s0 = jnp.asarray(packings.positions / packings.box_size[:, None, None])
     r_cut = float(np.max(packings.diameters))
-    cap = P.suggest_capacity(P.count_candidates(s0, L, 0.0, r_cut + skin))
+    cap = P.suggest_capacity(P.count_candidates(s0, L, 0.0, r_cut + skin, diam, skin))
     cfg = AQSConfig(minimizer, float(ftol), int(max_iter), ListParams(r_cut, skin, cap))
     theta = 2 * np.pi * np.arange(M_) / M_
     gam = g0[:, None] * np.sin(2 * np.pi * np.arange(1, M_ + 1) / M_)[None, :]

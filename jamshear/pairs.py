@@ -1,7 +1,11 @@
 """Half pair lists (each pair once, i < j) for a shearing box (SPEC §12).
 
 A :class:`PairList` holds, per sample, a fixed number ``P`` of candidate pairs whose
-Lees–Edwards separation was below ``r_list = r_cut + skin`` when the list was built.
+Lees–Edwards separation was below the list radius when the list was built: one radius
+``r_list`` for all pairs, or (``skin=`` given, what the time loops use) each pair's own
+contact distance plus the skin, ``d_ij + skin`` — LAMMPS's per-type-pair cutoff + skin;
+for the SPEC mixture at φ = 0.87 and skin 0.3 that lists 2907 instead of 3257 pairs of
+N = 1000 (2241 in contact), and every slot costs the pair pass the same.
 Padding slots have ``i = j = N − 1`` and ``mask = False``; pairs are sorted by the key
 ``i N + j`` so that per-pair data can follow a pair across rebuilds
 (:func:`carry_over`).
@@ -14,7 +18,9 @@ is now closer than ``r_cut`` was closer than ``r_cut + skin`` at the build provi
     2 (1 + |γ|) u + |γ − γ_build| (r_cut + 2u) < skin,
 
 (since ``|y_ij|`` changes only by the non-affine motion). :func:`needs_rebuild` evaluates
-this bound. A build that finds more pairs than the capacity sets the sticky ``overflow``
+this bound. The same bound covers a per-pair list radius: a pair now in contact
+(``r < d_ij ≤ r_cut``) was closer than ``d_ij + skin`` at the build, since its separation
+changed by at most ``2 (1 + |γ|) u + |Δγ| (d_ij + 2u)``. A build that finds more pairs than the capacity sets the sticky ``overflow``
 flag instead of dropping pairs silently; the runner then re-allocates and redoes the
 chunk.
 
@@ -51,8 +57,10 @@ class PairList(NamedTuple):
     overflow: Array  # (...) bool, sticky: some build found more than P pairs
 
 
-def _candidates_one(s, L, gamma, r_list):
-    """(N, N) bool matrix of pairs i < j with |r_ij| < r_list (one sample)."""
+def _candidates_one(s, L, gamma, r_list, diameters=None, skin=None):
+    """(N, N) bool matrix of pairs i < j with ``|r_ij| < r_list``, or with
+    ``|r_ij| < min(r_list, d_ij + skin)``, ``d_ij = (d_i + d_j)/2``, when ``skin`` is
+    given (one sample)."""
     n = s.shape[0]
     # space.minimum_image on (N, N) components, not on an (N, N, 2) stack: same numbers,
     # 8-10x faster on CPU (N = 1000: 3.9 -> 0.4 ms) because nothing of size N² x 2 is
@@ -65,7 +73,10 @@ def _candidates_one(s, L, gamma, r_list):
     dx, dy = L * u, L * dsy
     r2 = dx * dx + dy * dy
     upper = jnp.arange(n)[:, None] < jnp.arange(n)[None, :]
-    return upper & (r2 < r_list * r_list)
+    if skin is None:
+        return upper & (r2 < r_list * r_list)
+    rad = jnp.minimum(0.5 * (diameters[:, None] + diameters[None, :]) + skin, r_list)
+    return upper & (r2 < rad * rad)
 
 
 def _row_major_nonzero(cand, capacity: int):
@@ -107,8 +118,8 @@ def _row_major_nonzero(cand, capacity: int):
     return jax.lax.cond(jnp.max(per_row) > width, generic, rows, None)
 
 
-def _build_one(s, diameters, L, gamma, r_list, capacity):
-    cand = _candidates_one(s, L, gamma, r_list)
+def _build_one(s, diameters, L, gamma, r_list, capacity, skin=None):
+    cand = _candidates_one(s, L, gamma, r_list, diameters, skin)
     count = jnp.sum(cand, dtype=jnp.int32)
     i, j = _row_major_nonzero(cand, capacity)
     mask = jnp.arange(capacity) < count
@@ -116,7 +127,8 @@ def _build_one(s, diameters, L, gamma, r_list, capacity):
     return i, j, mask, dij, count
 
 
-def build(s, diameters, L, gamma, r_list: float, capacity: int) -> PairList:
+def build(s, diameters, L, gamma, r_list: float, capacity: int,
+          skin: float | None = None) -> PairList:
     """Build the half pair list of ``s`` in the box ``B(γ)`` (jitted; see :func:`build_fn`).
 
     Args:
@@ -125,11 +137,15 @@ def build(s, diameters, L, gamma, r_list: float, capacity: int) -> PairList:
       L, gamma: ``(...)``.
       r_list: list radius ``r_cut + skin`` (static).
       capacity: pairs per sample (static).
+      skin: if given (static), list each pair within ``min(r_list, d_ij + skin)``
+        instead of within ``r_list`` (module docstring).
     """
-    return _build_jit(s, diameters, L, gamma, float(r_list), int(capacity))
+    return _build_jit(s, diameters, L, gamma, float(r_list), int(capacity),
+                      None if skin is None else float(skin))
 
 
-def build_fn(s, diameters, L, gamma, r_list: float, capacity: int) -> PairList:
+def build_fn(s, diameters, L, gamma, r_list: float, capacity: int,
+             skin: float | None = None) -> PairList:
     """Traceable form of :func:`build` (use inside jitted code)."""
     s = jnp.asarray(s)
     batch = s.shape[:-2]
@@ -139,7 +155,7 @@ def build_fn(s, diameters, L, gamma, r_list: float, capacity: int) -> PairList:
     diameters = jnp.broadcast_to(diameters, batch + (n,))
 
     def one(args):
-        return _build_one(*args, r_list, capacity)
+        return _build_one(*args, r_list, capacity, skin)
 
     if batch:
         flat = (
@@ -156,26 +172,33 @@ def build_fn(s, diameters, L, gamma, r_list: float, capacity: int) -> PairList:
     return PairList(i, j, mask, dij, s, gamma, count, count > capacity)
 
 
-def count_candidates(s, L, gamma, r_list: float) -> np.ndarray:
-    """Number of pairs closer than ``r_list`` per sample (host helper for sizing)."""
+def count_candidates(s, L, gamma, r_list: float, diameters=None,
+                     skin: float | None = None) -> np.ndarray:
+    """Number of pairs :func:`build` would list, per sample (host helper for sizing);
+    ``diameters (..., N)`` are needed with ``skin``."""
     s = jnp.asarray(s)
     batch = s.shape[:-2]
     n = s.shape[-2]
     L = jnp.broadcast_to(jnp.asarray(L, s.dtype), batch)
     gamma = jnp.broadcast_to(jnp.asarray(gamma, s.dtype), batch)
-    f = lambda a, b, c: _count_one(a, b, c, r_list)  # noqa: E731
+    if skin is not None and diameters is None:
+        raise ValueError("count_candidates: skin= needs the diameters")
+    d = jnp.broadcast_to(jnp.asarray(1.0 if diameters is None else diameters, s.dtype),
+                         batch + (n,))
+    skin = None if skin is None else float(skin)
+    f = lambda a, b, c, e: _count_one(a, b, c, e, float(r_list), skin)  # noqa: E731
     if not batch:
-        return np.asarray(f(s, L, gamma))
-    flat = zip(s.reshape((-1, n, 2)), L.reshape(-1), gamma.reshape(-1))
-    return np.array([int(f(a, b, c)) for a, b, c in flat]).reshape(batch)
+        return np.asarray(f(s, L, gamma, d))
+    flat = zip(s.reshape((-1, n, 2)), L.reshape(-1), gamma.reshape(-1), d.reshape((-1, n)))
+    return np.array([int(f(*a)) for a in flat]).reshape(batch)
 
 
-_build_jit = jax.jit(build_fn, static_argnums=(4, 5))
+_build_jit = jax.jit(build_fn, static_argnums=(4, 5, 6))
 
 
-@partial(jax.jit, static_argnums=3)
-def _count_one(s, L, gamma, r_list):
-    return jnp.sum(_candidates_one(s, L, gamma, r_list))
+@partial(jax.jit, static_argnums=(4, 5))
+def _count_one(s, L, gamma, diameters, r_list, skin):
+    return jnp.sum(_candidates_one(s, L, gamma, r_list, diameters, skin))
 
 
 def suggest_capacity(count, factor: float = 1.3, quantum: int = 256) -> int:

@@ -385,7 +385,8 @@ def _run(packings: Packings, config: RunConfig, *, checkpoint, resume, checkpoin
     chunk = config.chunk_steps or _auto_chunk(S, N)
 
     cap = capacity or P.suggest_capacity(
-        P.count_candidates(s0, system.L, 0.0, r_cut + config.skin), **LIST_HEADROOM)
+        P.count_candidates(s0, system.L, 0.0, r_cut + config.skin, system.diameters,
+                           config.skin), **LIST_HEADROOM)
     factory = stepper_factory(config.dynamics)
     if resume:
         if checkpoint is None or not Path(checkpoint).exists():
@@ -561,7 +562,8 @@ def _record_jit(state, system, sigma, contact, fresh):
 def _reallocate(state, acc, system, lp: ListParams, n_step):
     theta = (2 * jnp.pi / n_step) * jnp.mod(state.step, n_step)
     gamma = system.gamma0 * jnp.sin(theta)
-    new = P.build(state.s, system.diameters, system.L, gamma, lp.r_cut + lp.skin, lp.capacity)
+    new = P.build(state.s, system.diameters, system.L, gamma, lp.r_cut + lp.skin, lp.capacity,
+                  lp.skin)
     acc = _carry_pairs(acc, state.pairs, new, state.s.shape[-2])
     return state._replace(pairs=new), acc
 

@@ -25,7 +25,8 @@ def config(n=64, phi=0.85, seed=0, unwrap=True):
 
 
 def brute_pairs(s, L, gamma, r):
-    """Set of (i, j), i < j, with some periodic image closer than r (lattice search)."""
+    """Set of (i, j), i < j, with some periodic image closer than r (lattice search);
+    ``r`` a number or an (N, N) matrix of per-pair radii."""
     s = np.asarray(s)
     B = L * np.array([[1.0, gamma], [0.0, 1.0]])
     offs = np.array(list(itertools.product(range(-2, 3), repeat=2)), float)
@@ -61,6 +62,26 @@ def test_build_finds_exactly_the_brute_force_pairs(gamma):
     np.testing.assert_allclose(np.asarray(pl.dij)[m], 0.5 * (d[i[m]] + d[j[m]]))
     np.testing.assert_array_equal(pl.s_ref, s)
     assert float(pl.gamma_ref) == gamma
+
+
+@pytest.mark.parametrize("gamma", [0.0, -0.37])
+def test_build_per_pair_radius(gamma):
+    """``skin=``: pairs within d_ij + skin exactly (brute force), a strict subset of the
+    uniform r_cut + skin list for a bidisperse mixture; count_candidates agrees."""
+    s, d, L = config(n=96, seed=11, phi=0.86)
+    dij = 0.5 * (d[:, None] + d[None, :])
+    pl = P.build(jnp.asarray(s), jnp.asarray(d), L, gamma, R_CUT + SKIN, 2048, SKIN)
+    want = brute_pairs(s, L, gamma, dij + SKIN)
+    assert listed(pl) == want
+    uniform = brute_pairs(s, L, gamma, R_CUT + SKIN)
+    assert want < uniform and len(want) < 0.95 * len(uniform)
+    assert int(P.count_candidates(jnp.asarray(s), L, gamma, R_CUT + SKIN, jnp.asarray(d),
+                                  SKIN)) == len(want)
+    m = np.asarray(pl.mask)
+    np.testing.assert_array_equal(np.asarray(pl.dij)[m],
+                                  dij[np.asarray(pl.i)[m], np.asarray(pl.j)[m]])
+    with pytest.raises(ValueError, match="diameters"):
+        P.count_candidates(jnp.asarray(s), L, gamma, R_CUT + SKIN, skin=SKIN)
 
 
 def test_build_batched_and_count_candidates():
@@ -138,22 +159,25 @@ def _trials(rng, s0, L, n_trials, u_max, dg_max):
     return s1, g0, g1
 
 
-def test_needs_rebuild_is_conservative():
-    """Whenever needs_rebuild says "safe", every pair within r_cut now was in the list."""
+@pytest.mark.parametrize("per_pair", [False, True])
+def test_needs_rebuild_is_conservative(per_pair):
+    """Whenever needs_rebuild says "safe", every pair within r_cut now was in the list;
+    with the per-pair list radius d_ij + skin, every pair in contact (r < d_ij) now."""
     rng = np.random.default_rng(6)
     s0, d, L = config(n=48, seed=6, phi=0.86)
     n_trials = 300
     s1, g0, g1 = _trials(rng, s0, L, n_trials, u_max=0.25, dg_max=0.5)
     r_list = R_CUT + SKIN
     pl = P.build(jnp.asarray(np.broadcast_to(s0, s1.shape)), jnp.asarray(d), jnp.full(n_trials, L),
-                 jnp.asarray(g0), r_list, 1024)
+                 jnp.asarray(g0), r_list, 1024, SKIN if per_pair else None)
     rebuild = np.asarray(P.needs_rebuild(pl, jnp.asarray(s1), L, jnp.asarray(g1), R_CUT, SKIN))
     safe = np.flatnonzero(~rebuild)
     assert 30 < len(safe) < n_trials - 30  # both outcomes well sampled
+    reach = 0.5 * (d[:, None] + d[None, :]) if per_pair else R_CUT
     missed_unsafe = 0
     for t in range(n_trials):
         have = listed(jax.tree.map(lambda a: a[t], pl))
-        missing = brute_pairs(s1[t], L, g1[t], R_CUT) - have
+        missing = brute_pairs(s1[t], L, g1[t], reach) - have
         if not rebuild[t]:
             assert not missing, f"trial {t}: pairs {missing} entered r_cut unnoticed"
         missed_unsafe += bool(missing)

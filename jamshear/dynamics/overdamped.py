@@ -102,7 +102,7 @@ def maybe_rebuild(pairs: P.PairList, s, system: System, gamma, lp: ListParams,
 
     def build(args):
         old, extra, s1, d1, L1, g1 = args
-        new = P.build_fn(s1, d1, L1, g1, lp.r_cut + lp.skin, lp.capacity)
+        new = P.build_fn(s1, d1, L1, g1, lp.r_cut + lp.skin, lp.capacity, lp.skin)
         new = new._replace(overflow=new.overflow | old.overflow)
         return new, tuple(P.carry_over(old, new, v, n, fill=jnp.zeros((), v.dtype))
                           for v in extra)
@@ -136,7 +136,7 @@ def overdamped(n_step: int, dt_eff: float, lp: ListParams) -> Stepper:
         step = jnp.asarray(step, jnp.int64)
         gamma = system.gamma0 * jnp.sin(2 * jnp.pi * jnp.mod(step, n_step) / n_step)
         pairs = P.build_fn(s, system.diameters, system.L, gamma, lp.r_cut + lp.skin,
-                           lp.capacity)
+                           lp.capacity, lp.skin)
         return OverdampedState(s, pairs, step)
 
     def step(state: OverdampedState, system: System, per_pair=()):
