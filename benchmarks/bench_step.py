@@ -9,9 +9,10 @@ What is timed: ``lax.fori_loop`` over ``steps`` calls of ``overdamped(...).step`
 -list check and rebuild, pair pass, Euler update, energy flow), σ and the dissipation
 summed in the carry so nothing is dead code; float64; compile time (lower + compile)
 reported apart; best of ``--reps`` runs, each ended by ``block_until_ready``.
-``plain`` is the stepper as shipped, ``kernel`` the same stepper with
-``overdamped.pair_pass`` replaced by ``jamshear.dynamics.kernels.pair_pass`` (exactly the
-proposed one-line change). The reference (``reference_step.py``) advances sample 0 of
+``shipped`` is the stepper as shipped (its pair pass is
+``jamshear.dynamics.kernels.pair_pass_complex``); ``plain`` the same stepper with that
+pass replaced by the plain one built on ``jamshear.energy``
+(``overdamped.pair_pass``), to show what the kernel buys (``--variant both``). The reference (``reference_step.py``) advances sample 0 of
 the same batch from the same state with the same pair list; ``ratio`` is jamshear's time
 per sample-step over the reference's. The final Σσ of both is compared as a check that
 they perform the same step.
@@ -91,14 +92,21 @@ def batch(r, d, L, b: int, seed: int = 1):
 
 
 @contextlib.contextmanager
-def stepper_with(use_kernel: bool):
-    """The stepper, with ``overdamped.pair_pass`` swapped for the kernel while tracing."""
-    saved = OD.pair_pass
-    OD.pair_pass = kernels.pair_pass if use_kernel else saved
+def stepper_with(variant: str):
+    """The stepper as shipped, or (``"plain"``) with its pair pass swapped for the plain
+    ``overdamped.pair_pass`` while tracing."""
+    saved = kernels.pair_pass_complex
+
+    def plain(s, pairs, L, gamma, k):
+        force, sigma, contact = OD.pair_pass(s, pairs, L, gamma, k)
+        return jax.lax.complex(force[..., 0], force[..., 1]), sigma, contact
+
+    if variant == "plain":
+        kernels.pair_pass_complex = plain
     try:
         yield
     finally:
-        OD.pair_pass = saved
+        kernels.pair_pass_complex = saved
 
 
 def loop_fn(stepper, steps: int):
@@ -147,7 +155,7 @@ def bench_row(r, d, L, b, steps, reps, variants, devices=1):
     lp = OD.ListParams(r_cut, SKIN, cap)
     out = {"N": len(d), "B": b, "steps": steps, "capacity": cap, "devices": devices}
     for name in variants:
-        with stepper_with(name == "kernel"):
+        with stepper_with(name):
             stepper = OD.overdamped(N_STEP, DT_EFF, lp)
             state = stepper.init(s, system)
             args = (state, system)
@@ -215,7 +223,8 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="N = 256, 1000 and B = 1, 8 only")
     ap.add_argument("--n", type=int, nargs="+", default=None)
     ap.add_argument("--b", type=int, nargs="+", default=None)
-    ap.add_argument("--kernel", choices=["plain", "kernel", "both"], default="both")
+    ap.add_argument("--variant", choices=["shipped", "plain", "both"], default="shipped",
+                    help="the stepper as shipped, with the plain pair pass, or both")
     ap.add_argument("--devices", type=int, default=1, help="also run B > 1 on 2 host devices")
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--skin", type=float, default=SKIN, help="pair-list skin [d0]")
@@ -229,7 +238,7 @@ def main(argv=None):
     SKIN = a.skin
     if a.capacity_factor is not None:
         CAPACITY["factor"] = a.capacity_factor
-    variants = ["plain", "kernel"] if a.kernel == "both" else [a.kernel]
+    variants = ["shipped", "plain"] if a.variant == "both" else [a.variant]
     ndev = 2 if a.child else 1
     print(f"jax {jax.__version__}, devices {len(jax.devices())}, XLA_FLAGS="
           f"{os.environ.get('XLA_FLAGS', '')!r}, cores {os.cpu_count()}", flush=True)
@@ -245,7 +254,7 @@ def main(argv=None):
             rows.append(o)
             print_row(o, variants)
     if a.devices > 1 and not a.child:
-        child = [sys.executable, __file__, "--child", "--kernel", a.kernel, "--reps",
+        child = [sys.executable, __file__, "--child", "--variant", a.variant, "--reps",
                  str(a.reps), "--skin", str(a.skin)] + (
                      ["--capacity-factor", str(a.capacity_factor)]
                      if a.capacity_factor is not None else []) + [

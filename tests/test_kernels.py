@@ -101,8 +101,9 @@ def test_forces_are_the_negative_gradient_of_the_energy():
 
 
 def test_stepper_with_kernel_matches_plain_stepper(monkeypatch):
-    """The one-line wiring (overdamped.pair_pass → kernels.pair_pass) leaves a
-    batched trajectory unchanged to round-off, rebuilds included."""
+    """The stepper as shipped (kernels.pair_pass_complex) and the same stepper on the
+    plain path (overdamped.pair_pass) give one batched trajectory to round-off, rebuilds
+    included."""
     s, pl, L, g = _batch([21, 22], phi=0.88)
     nb = s.shape[0]
     d = jnp.asarray(np.broadcast_to(np.concatenate([np.ones(48), np.full(48, 1 / 1.4)]),
@@ -115,14 +116,55 @@ def test_stepper_with_kernel_matches_plain_stepper(monkeypatch):
         state = st.init(s, system)
 
         def body(_, c):
-            state, rebuilt = c
+            state, rebuilt, sig = c
             state, aux, _ = st.step(state, system)
-            return state, rebuilt + aux.rebuilt
+            return state, rebuilt + aux.rebuilt, sig + aux.sigma
 
-        return jax.jit(lambda x: jax.lax.fori_loop(0, 30, body, (x, 0)))(state)
+        return jax.jit(lambda x: jax.lax.fori_loop(0, 30, body, (x, 0, jnp.zeros(nb))))(state)
 
-    s0, rebuilt0 = trajectory()
-    monkeypatch.setattr(OD, "pair_pass", K.pair_pass)
-    s1, rebuilt1 = trajectory()
+    s0, rebuilt0, sig0 = trajectory()
+    calls = []
+
+    def plain(s, pairs, L, gamma, k):
+        calls.append(1)
+        force, sigma, contact = OD.pair_pass(s, pairs, L, gamma, k)
+        return jax.lax.complex(force[..., 0], force[..., 1]), sigma, contact
+
+    monkeypatch.setattr(K, "pair_pass_complex", plain)
+    s1, rebuilt1, sig1 = trajectory()
+    assert calls  # the stepper did go through the plain path
     assert int(rebuilt0) >= 1 and int(rebuilt1) == int(rebuilt0)
     assert float(jnp.max(jnp.abs(s1.s - s0.s))) <= 1e-12
+    np.testing.assert_allclose(np.asarray(sig1), np.asarray(sig0), rtol=1e-12)
+    assert float(jnp.max(jnp.abs(s1.s - s))) > 1e-6  # the particles did move
+
+
+def test_contact_test_at_the_contact_distance():
+    """``c > 0`` (kernel) and ``δ > 0`` (plain path) agree for pairs within a few ulps of
+    touching, including pairs where a test on ``r² < d_ij²`` would answer otherwise."""
+    n = 512
+    L = 100.0
+    d = np.tile([1.0, 1 / 1.4], n // 2)  # d_ij = 0.857..., not a power of two
+    dij = 0.5 * (1.0 + 1 / 1.4)
+    rng = np.random.default_rng(3)
+    eps = np.finfo(float).eps
+    sep = dij * (1.0 + eps * rng.integers(-4, 5, n // 2))
+    ang = rng.uniform(0, 2 * np.pi, n // 2)
+    centres = np.stack(np.meshgrid(np.arange(16), np.arange(16)), -1).reshape(-1, 2) * 6.0 + 3.0
+    r = np.empty((n, 2))
+    r[0::2] = centres
+    r[1::2] = centres + sep[:, None] * np.stack([np.cos(ang), np.sin(ang)], -1)
+    s = jnp.asarray(r / L)
+    pl = P.build(s, jnp.asarray(d), L, 0.0, 1.3, 512)
+    assert int(pl.count) == n // 2
+    F0, sig0, c0 = OD.pair_pass(s, pl, L, 0.0, 1.0)
+    F1, sig1, c1 = K.pair_pass(s, pl, L, 0.0, 1.0)
+    np.testing.assert_array_equal(np.asarray(c1), np.asarray(c0))
+    np.testing.assert_array_equal(np.asarray(F1), np.asarray(F0))
+    c0 = np.asarray(c0)[np.asarray(pl.mask)]
+    assert 0 < int(np.sum(c0)) < n // 2  # both outcomes occur
+    # the squared-distance test disagrees with δ > 0 for some of these pairs
+    ds = np.asarray(s)[np.asarray(pl.i)] - np.asarray(s)[np.asarray(pl.j)]
+    ds = (ds - np.round(ds))[np.asarray(pl.mask)] * L
+    r2 = ds[:, 0] ** 2 + ds[:, 1] ** 2
+    assert np.any((r2 < dij * dij) != c0)

@@ -11,19 +11,28 @@ What makes it faster on CPU (XLA), measured at N = 1000 (see benchmarks/README.m
 
 * per-component gathers from flat ``(N,)`` arrays of ``s_x``, ``s_y`` instead of
   ``take_along_axis`` on ``(N, 2)`` (a generic gather with batch dimensions);
-* the pair separation and the pair force travel as one complex number each
-  (``Δs_x + iΔs_y``, ``f_x + i f_y``): one scatter-add per side instead of two, and
-  ``lax.optimization_barrier`` at those two points keeps XLA from re-computing the
-  minimum image in every consumer;
+* the pair force travels as one complex number ``f_x + i f_y``: one scatter per side
+  instead of two, and the ``j`` side is subtracted in place from the ``i`` side's result
+  (``scatter_sub`` on the output of the first scatter: no second zero buffer, no extra
+  pass to subtract two ``(N,)`` arrays);
+* the square root and the division share one loop: ``c = k (d_ij − r)/r`` is formed
+  *before* the contact test, which then reads ``c > 0`` (the sign of ``c`` is the sign of
+  ``δ = d_ij − r`` for ``k > 0``, ``r > 0``), so ``r`` has a single consumer. With the
+  test on ``δ`` (the plain path's form) XLA:CPU (jax 0.10) gives the division a fusion of
+  its own, and emits that small fusion through a path that round-trips every vector
+  through the stack (~7 µs for 3456 divisions, against ~2 µs for a division fused into
+  the square root's loop); this change alone took the pair pass from 32.8 to 25.6 µs
+  (N = 1000, 3456 slots, same process, interleaved);
 * gathers and scatters promise in-bounds indices (all list slots, padding included,
   point at particles ``0..N−1``) and the ``i`` side declares its indices sorted;
 * a batch is processed one sample at a time (``lax.map``): each sample's pair data stay
   in cache, which measures faster than one flattened system once ``B·P`` exceeds the
   cache (2× slower per sample at B = 8 on the benchmark machine).
 
-The contact test and the force are evaluated exactly as in the plain path
-(``r = sqrt(r²)``, ``δ = d_ij − r``, in contact iff ``δ > 0``); only the summation
-order of the per-particle forces differs (round-off, ≤ 1e-13 relative, tested in
+The contact test and the force are evaluated as in the plain path (``r = sqrt(r²)``,
+``c = k δ / r`` with ``δ = d_ij − r``, in contact iff ``δ > 0``, i.e. iff ``c > 0`` as long
+as ``k δ`` does not underflow, ``k δ > 1e-308``); only the summation order of the
+per-particle forces differs (round-off, ≤ 1e-13 relative, tested in
 ``tests/test_kernels.py``).
 """
 
@@ -62,20 +71,39 @@ def _pair_pass_one(s, i, j, mask, dij, L, gamma, k):
     """One sample: ``s (N, 2)``, pair arrays ``(P,)``, scalars ``L, γ, k``."""
     n = s.shape[0]
     sx, sy = s[:, 0], s[:, 1]
-    ds = lax.complex(_take(sx, i, True) - _take(sx, j), _take(sy, i, True) - _take(sy, j))
-    ds = lax.optimization_barrier(ds)
-    dsy = ds.imag - jnp.round(ds.imag)
-    u = ds.real + gamma * dsy
+    dsx = _take(sx, i, True) - _take(sx, j)
+    dsy = _take(sy, i, True) - _take(sy, j)
+    dsy = dsy - jnp.round(dsy)
+    u = dsx + gamma * dsy
     u = u - jnp.round(u)
     dx, dy = L * u, L * dsy
     r = jnp.sqrt(jnp.where(mask, dx * dx + dy * dy, 1.0))
-    overlap = dij - r
-    contact = mask & (overlap > 0)
-    coef = jnp.where(contact, k * overlap / r, 0.0)  # −U'(r)/r
-    f = lax.optimization_barrier(lax.complex(coef * dx, coef * dy))
+    c = k * (dij - r) / r  # −U'(r)/r where δ = d_ij − r > 0; its sign is the sign of δ
+    contact = mask & (c > 0)
+    coef = jnp.where(contact, c, 0.0)
+    f = lax.complex(coef * dx, coef * dy)
     sigma = -jnp.sum(f.real * dy) / L**2
-    force = _add_at(n, i, f, True) - _add_at(n, j, f)
-    return jnp.stack([force.real, force.imag], axis=-1), sigma, contact
+    force = lax.scatter_sub(_add_at(n, i, f, True), j[:, None], f, _SCATTER,
+                            mode=_IN_BOUNDS)
+    return force, sigma, contact
+
+
+def pair_pass_complex(s, pairs: PairList, L, gamma, k):
+    """:func:`pair_pass` with the forces as complex numbers ``F_x + i F_y``, shape
+    ``(..., N)`` (what the stepper consumes: no ``(..., N, 2)`` copy in between)."""
+    s = jnp.asarray(s)
+    batch = s.shape[:-2]
+    n, p = s.shape[-2], pairs.i.shape[-1]
+    nb = math.prod(batch)
+    per_sample = [jnp.broadcast_to(jnp.asarray(x, s.dtype), batch).reshape(nb)
+                  for x in (L, gamma, k)]
+    args = (s.reshape(nb, n, 2), pairs.i.reshape(nb, p), pairs.j.reshape(nb, p),
+            pairs.mask.reshape(nb, p), pairs.dij.reshape(nb, p), *per_sample)
+    if nb == 1:
+        force, sigma, contact = _pair_pass_one(*(a[0] for a in args))
+    else:
+        force, sigma, contact = lax.map(lambda a: _pair_pass_one(*a), args)
+    return force.reshape(batch + (n,)), sigma.reshape(batch), contact.reshape(batch + (p,))
 
 
 def pair_pass(s, pairs: PairList, L, gamma, k):
@@ -90,17 +118,5 @@ def pair_pass(s, pairs: PairList, L, gamma, k):
       ``(F (..., N, 2)`` lab-frame forces [k d0], ``σ (...)`` shear stress [k],
       ``contact (..., P)`` bool``)`` — as :func:`jamshear.dynamics.overdamped.pair_pass`.
     """
-    s = jnp.asarray(s)
-    batch = s.shape[:-2]
-    n, p = s.shape[-2], pairs.i.shape[-1]
-    nb = math.prod(batch)
-    per_sample = [jnp.broadcast_to(jnp.asarray(x, s.dtype), batch).reshape(nb)
-                  for x in (L, gamma, k)]
-    args = (s.reshape(nb, n, 2), pairs.i.reshape(nb, p), pairs.j.reshape(nb, p),
-            pairs.mask.reshape(nb, p), pairs.dij.reshape(nb, p), *per_sample)
-    if nb == 1:
-        force, sigma, contact = _pair_pass_one(*(a[0] for a in args))
-    else:
-        force, sigma, contact = lax.map(lambda a: _pair_pass_one(*a), args)
-    return (force.reshape(batch + (n, 2)), sigma.reshape(batch),
-            contact.reshape(batch + (p,)))
+    force, sigma, contact = pair_pass_complex(s, pairs, L, gamma, k)
+    return jnp.stack([force.real, force.imag], axis=-1), sigma, contact

@@ -144,14 +144,18 @@ def overdamped(n_step: int, dt_eff: float, lp: ListParams) -> Stepper:
         gamma = system.gamma0 * jnp.sin(theta)
         pairs, per_pair, rebuilt = maybe_rebuild(state.pairs, state.s, system, gamma, lp,
                                                  per_pair)
-        force, sigma, contact = kernels.pair_pass(state.s, pairs, system.L, gamma, system.k)
+        fz, sigma, contact = kernels.pair_pass_complex(state.s, pairs, system.L, gamma,
+                                                       system.k)
+        force = jnp.stack([fz.real, fz.imag], axis=-1)
         v = E.fractional_velocity(force, system.L, gamma, system.zeta)
         s = state.s + dt_eff * v
         new = OverdampedState(s, pairs, state.step + 1)
         theta_next = (2 * jnp.pi / n_step) * jnp.mod(state.step + 1, n_step)
         work = sigma * system.L**2 * system.gamma0 * (jnp.sin(theta_next) - jnp.sin(theta))
         # ζ |ṙ_na|² Δt with the non-affine velocity ṙ_na = B ds/dt = F/ζ
-        dissipated = dt_eff * jnp.sum(force * force, axis=(-1, -2)) / system.zeta
+        # (|F_i|² from the complex force: the (N, 2) copy above then has one consumer
+        # and is fused into the update instead of being materialised)
+        dissipated = dt_eff * jnp.sum(fz.real**2 + fz.imag**2, axis=-1) / system.zeta
         diag = jnp.stack([work, dissipated, jnp.zeros_like(work)], axis=-1)
         return new, StepAux(sigma, contact, rebuilt, diag), per_pair
 
