@@ -211,10 +211,7 @@ def suggest_capacity(count, factor: float = 1.3, quantum: int = 256) -> int:
 def max_nonaffine_displacement(s, s_ref, L) -> Array:
     """``max_i |L (s_i − s_i^ref)|`` per sample, shape ``(...)``."""
     du = s - s_ref
-    # the two squares written out (not a sum over the last axis): XLA:CPU then fuses them
-    # into the max instead of materialising an (..., N) array first, one pass less
-    d2 = du[..., 0] * du[..., 0] + du[..., 1] * du[..., 1]
-    return jnp.asarray(L) * jnp.sqrt(jnp.max(d2, axis=-1))
+    return jnp.asarray(L) * jnp.sqrt(jnp.max(jnp.sum(du * du, axis=-1), axis=-1))
 
 
 def needs_rebuild(pairs: PairList, s, L, gamma, r_cut: float, skin: float) -> Array:
