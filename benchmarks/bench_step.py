@@ -56,6 +56,7 @@ import numpy as np  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
+from jamshear import energy as E  # noqa: E402
 from jamshear import packing as PK  # noqa: E402
 from jamshear import pairs as P  # noqa: E402
 from jamshear import run as R_RUN  # noqa: E402
@@ -99,7 +100,9 @@ def stepper_with(variant: str):
 
     def plain(s, pairs, L, gamma, k):
         force, sigma, contact = OD.pair_pass(s, pairs, L, gamma, k)
-        return jax.lax.complex(force[..., 0], force[..., 1]), sigma, contact
+        dr, r, du, _, _ = E.pair_terms(s, pairs, L, gamma, k)
+        pair_sigma = dr[..., 0] * dr[..., 1] * du / r / jnp.asarray(L)[..., None] ** 2
+        return (jax.lax.complex(force[..., 0], force[..., 1]), sigma, contact, pair_sigma)
 
     if variant == "plain":
         kernels.pair_pass_complex = plain

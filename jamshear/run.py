@@ -168,9 +168,9 @@ def _make_chunk(n_step: int, dt_eff: float, lp: ListParams, config: RunConfig,
                 r_tilde = system.L[:, None, None] * s_before
                 acc = A.update_trajectory(acc, r_tilde, sin_k, cos_k, aux.contact)
                 gamma = system.gamma0 * jnp.sin(theta)
-                acc = A.update_pair_stress(
-                    acc, _pair_stress(s_before, state.pairs, system, gamma), sin_k[0],
-                    cos_k[0])
+                pair_sigma = (aux.pair_sigma if aux.pair_sigma is not None
+                              else _pair_stress(s_before, state.pairs, system, gamma))
+                acc = A.update_pair_stress(acc, pair_sigma, sin_k[0], cos_k[0])
             return state, acc
 
         return jax.lax.fori_loop(0, nsteps, body, (state, acc))
@@ -208,7 +208,8 @@ def _make_chunk(n_step: int, dt_eff: float, lp: ListParams, config: RunConfig,
 
 
 def _pair_stress(s, pairs, system: System, gamma):
-    """Per-pair spring stress ``σ_p = x y U'(r)/(r L²)`` (Eq. 6 before the pair sum)."""
+    """Per-pair spring stress ``σ_p = x y U'(r)/(r L²)`` (Eq. 6 before the pair sum), for
+    dynamics whose step does not return it (``StepAux.pair_sigma`` is None)."""
     dr, r, du, _, _ = E.pair_terms(s, pairs, system.L, gamma, system.k)
     return dr[..., 0] * dr[..., 1] * du / r / system.L[:, None] ** 2
 

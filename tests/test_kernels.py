@@ -128,7 +128,7 @@ def test_stepper_with_kernel_matches_plain_stepper(monkeypatch):
     def plain(s, pairs, L, gamma, k):
         calls.append(1)
         force, sigma, contact = OD.pair_pass(s, pairs, L, gamma, k)
-        return jax.lax.complex(force[..., 0], force[..., 1]), sigma, contact
+        return jax.lax.complex(force[..., 0], force[..., 1]), sigma, contact, None
 
     monkeypatch.setattr(K, "pair_pass_complex", plain)
     s1, rebuilt1, sig1 = trajectory()
@@ -168,3 +168,22 @@ def test_contact_test_at_the_contact_distance():
     ds = (ds - np.round(ds))[np.asarray(pl.mask)] * L
     r2 = ds[:, 0] ** 2 + ds[:, 1] ** 2
     assert np.any((r2 < dij * dij) != c0)
+
+
+def test_per_pair_stress_of_the_kernel():
+    """The kernel's per-pair stress σ_p equals x y U'(r)/(r L²) from the energy module
+    (independent formula) to round-off, vanishes off contact, and sums to σ."""
+    from jamshear import energy as E
+
+    s, pl, L, g = _batch([31, 32, 33])
+    k = jnp.array([1.0, 0.7, 1.3])
+    F, sigma, contact, pair_sigma = jax.jit(K.pair_pass_complex)(s, pl, L, g, k)
+    dr, r, du, _, _ = E.pair_terms(s, pl, L, g, k)
+    want = np.asarray(dr[..., 0] * dr[..., 1] * du / r / L[:, None] ** 2)
+    got = np.asarray(pair_sigma)
+    scale = np.max(np.abs(want))
+    assert scale > 0 and np.max(np.abs(got - want)) <= 1e-13 * scale
+    assert np.all(got[~np.asarray(contact)] == 0)
+    np.testing.assert_allclose(got.sum(-1), np.asarray(sigma), rtol=1e-12)
+    F_plain, _, _ = OD.pair_pass(s, pl, L, g, k)
+    np.testing.assert_allclose(np.asarray(F.real), np.asarray(F_plain[..., 0]), atol=1e-13)

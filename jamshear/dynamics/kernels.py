@@ -82,15 +82,18 @@ def _pair_pass_one(s, i, j, mask, dij, L, gamma, k):
     contact = mask & (c > 0)
     coef = jnp.where(contact, c, 0.0)
     f = lax.complex(coef * dx, coef * dy)
-    sigma = -jnp.sum(f.real * dy) / L**2
+    fy_x = f.real * dy
+    sigma = -jnp.sum(fy_x) / L**2
     force = lax.scatter_sub(_add_at(n, i, f, True), j[:, None], f, _SCATTER,
                             mode=_IN_BOUNDS)
-    return force, sigma, contact
+    return force, sigma, contact, -fy_x / L**2
 
 
 def pair_pass_complex(s, pairs: PairList, L, gamma, k):
     """:func:`pair_pass` with the forces as complex numbers ``F_x + i F_y``, shape
-    ``(..., N)`` (what the stepper consumes: no ``(..., N, 2)`` copy in between)."""
+    ``(..., N)`` (what the stepper consumes: no ``(..., N, 2)`` copy in between), and a
+    fourth output, the per-pair stress ``σ_p = x y U'(r)/(r L²) = −f_x y/L²``
+    ``(..., P)`` (Eq. 6 before the pair sum; XLA drops it where it is not used)."""
     s = jnp.asarray(s)
     batch = s.shape[:-2]
     n, p = s.shape[-2], pairs.i.shape[-1]
@@ -100,10 +103,11 @@ def pair_pass_complex(s, pairs: PairList, L, gamma, k):
     args = (s.reshape(nb, n, 2), pairs.i.reshape(nb, p), pairs.j.reshape(nb, p),
             pairs.mask.reshape(nb, p), pairs.dij.reshape(nb, p), *per_sample)
     if nb == 1:
-        force, sigma, contact = _pair_pass_one(*(a[0] for a in args))
+        force, sigma, contact, pair_sigma = _pair_pass_one(*(a[0] for a in args))
     else:
-        force, sigma, contact = lax.map(lambda a: _pair_pass_one(*a), args)
-    return force.reshape(batch + (n,)), sigma.reshape(batch), contact.reshape(batch + (p,))
+        force, sigma, contact, pair_sigma = lax.map(lambda a: _pair_pass_one(*a), args)
+    return (force.reshape(batch + (n,)), sigma.reshape(batch), contact.reshape(batch + (p,)),
+            pair_sigma.reshape(batch + (p,)))
 
 
 def pair_pass(s, pairs: PairList, L, gamma, k):
@@ -118,5 +122,5 @@ def pair_pass(s, pairs: PairList, L, gamma, k):
       ``(F (..., N, 2)`` lab-frame forces [k d0], ``σ (...)`` shear stress [k],
       ``contact (..., P)`` bool``)`` — as :func:`jamshear.dynamics.overdamped.pair_pass`.
     """
-    force, sigma, contact = pair_pass_complex(s, pairs, L, gamma, k)
+    force, sigma, contact, _ = pair_pass_complex(s, pairs, L, gamma, k)
     return jnp.stack([force.real, force.imag], axis=-1), sigma, contact

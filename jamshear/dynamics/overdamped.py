@@ -58,6 +58,8 @@ class StepAux(NamedTuple):
     rebuilt: Array  # () bool, the pair list was rebuilt at this step
     diag: Array  # (B, 3) energy flow of the step: (work by the strain σL²Δγ,
     #              dissipated energy, kinetic energy at t_n) [k d0²]
+    pair_sigma: Array | None = None  # (B, P) per-pair stress σ_p at t_n (Σ_p σ_p = σ),
+    #              where the dynamics computes it on the way (None: not provided)
 
 
 class Stepper(NamedTuple):
@@ -144,8 +146,8 @@ def overdamped(n_step: int, dt_eff: float, lp: ListParams) -> Stepper:
         gamma = system.gamma0 * jnp.sin(theta)
         pairs, per_pair, rebuilt = maybe_rebuild(state.pairs, state.s, system, gamma, lp,
                                                  per_pair)
-        fz, sigma, contact = kernels.pair_pass_complex(state.s, pairs, system.L, gamma,
-                                                       system.k)
+        fz, sigma, contact, pair_sigma = kernels.pair_pass_complex(state.s, pairs, system.L,
+                                                                   gamma, system.k)
         force = jnp.stack([fz.real, fz.imag], axis=-1)
         v = E.fractional_velocity(force, system.L, gamma, system.zeta)
         s = state.s + dt_eff * v
@@ -157,7 +159,7 @@ def overdamped(n_step: int, dt_eff: float, lp: ListParams) -> Stepper:
         # and is fused into the update instead of being materialised)
         dissipated = dt_eff * jnp.sum(fz.real**2 + fz.imag**2, axis=-1) / system.zeta
         diag = jnp.stack([work, dissipated, jnp.zeros_like(work)], axis=-1)
-        return new, StepAux(sigma, contact, rebuilt, diag), per_pair
+        return new, StepAux(sigma, contact, rebuilt, diag, pair_sigma), per_pair
 
     return Stepper(init, step)
 
