@@ -8,13 +8,16 @@ compiled (numba) loop of the identical step run in the same process (issue 3, "S
 What is timed: ``lax.fori_loop`` over ``steps`` calls of ``overdamped(...).step`` (pair
 -list check and rebuild, pair pass, Euler update, energy flow), σ and the dissipation
 summed in the carry so nothing is dead code; float64; compile time (lower + compile)
-reported apart; best of ``--reps`` runs, each ended by ``block_until_ready``.
+reported apart; ``--reps`` repetitions, each ended by ``block_until_ready``, with the
+variants and the reference *interleaved* (every repetition times each once), the best
+repetition of each reported, and the ratio also as the median of the per-repetition
+ratios (``paired``), which a slow spell of the shared machine moves least.
 ``shipped`` is the stepper as shipped (its pair pass is
 ``jamshear.dynamics.kernels.pair_pass_complex``); ``plain`` the same stepper with that
-pass replaced by the plain one built on ``jamshear.energy``
-(``overdamped.pair_pass``), to show what the kernel buys (``--variant both``). The reference (``reference_step.py``) advances sample 0 of
-the same batch from the same state with the same pair list; ``ratio`` is jamshear's time
-per sample-step over the reference's. The final Σσ of both is compared as a check that
+pass replaced by the plain one built on ``jamshear.energy`` (``overdamped.pair_pass``),
+to show what the kernel buys (``--variant both``). The reference (``reference_step.py``)
+advances sample 0 of the same batch from the same state with the same pair list;
+``ratio`` is jamshear's time per sample-step over the reference's. The final Σσ of both is compared as a check that
 they perform the same step.
 
 Packings: random positions at φ = 0.87, relaxed with ``jamshear.packing.relax`` to
@@ -151,12 +154,17 @@ def timed(fn, reps):
 
 
 def bench_row(r, d, L, b, steps, reps, variants, devices=1):
+    """One (N, B) row. The variants and the reference are timed *interleaved* — each
+    repetition runs every variant and then the reference, so a slow spell of the shared
+    machine hits both sides of a ratio — and each side reports its best repetition;
+    ``ratio_*_paired`` is the median over repetitions of the ratio within a repetition."""
     s, system = batch(r, d, L, b)
     r_cut = float(np.max(d))
     cap = P.suggest_capacity(P.count_candidates(s, system.L, 0.0, r_cut + SKIN,
                                                 system.diameters, SKIN), **CAPACITY)
     lp = OD.ListParams(r_cut, SKIN, cap)
     out = {"N": len(d), "B": b, "steps": steps, "capacity": cap, "devices": devices}
+    runners = {}
     for name in variants:
         with stepper_with(name):
             stepper = OD.overdamped(N_STEP, DT_EFF, lp)
@@ -173,36 +181,45 @@ def bench_row(r, d, L, b, steps, reps, variants, devices=1):
             t0 = time.perf_counter()
             compiled = jax.jit(loop).lower(*args).compile()
         out[f"compile_{name}_s"] = time.perf_counter() - t0
-        t = timed(lambda: compiled(*args), reps)
-        final, acc = compiled(*args)
-        out[f"{name}_us_per_step"] = t / steps * 1e6
-        out[f"{name}_pps"] = b * len(d) * steps / t
-        out[f"{name}_rebuilds"] = int(not np.array_equal(np.asarray(final.pairs.s_ref), np.asarray(state.pairs.s_ref)))
+        final, acc = jax.block_until_ready(compiled(*args))  # also the warm-up
+        out[f"{name}_rebuilds"] = int(not np.array_equal(np.asarray(final.pairs.s_ref),
+                                                         np.asarray(state.pairs.s_ref)))
         out[f"{name}_sigma_sum0"] = float(np.asarray(acc)[0, 0])
+        runners[name] = lambda c=compiled, a=args: jax.block_until_ready(c(*a))
     state = jax.device_get(state)
     cnt = int(state.pairs.count[0])
-    ref = R.Reference(np.asarray(s[0]), d, L, GAMMA0, np.asarray(state.pairs.i[0, :cnt]),
-                      np.asarray(state.pairs.j[0, :cnt]), np.asarray(state.pairs.dij[0, :cnt]),
-                      n_step=N_STEP, dt=DT_EFF, r_cut=r_cut, skin=SKIN)
+    pi, pj = np.asarray(state.pairs.i[0, :cnt]), np.asarray(state.pairs.j[0, :cnt])
+    dij = np.asarray(state.pairs.dij[0, :cnt])
+
+    def fresh():
+        return R.Reference(np.asarray(s[0]), d, L, GAMMA0, pi, pj, dij, n_step=N_STEP,
+                           dt=DT_EFF, r_cut=r_cut, skin=SKIN)
+
     t0 = time.perf_counter()
-    R.Reference(ref.s, d, L, GAMMA0, ref.pi, ref.pj, ref.dij, n_step=N_STEP, dt=DT_EFF,
-                r_cut=r_cut, skin=SKIN).advance(1)
+    fresh().advance(1)
     out["compile_ref_s"] = time.perf_counter() - t0
-    best, sigma = np.inf, None
+    last = {}
+
+    def run_ref():
+        last["ref"] = fresh().advance(steps)
+
+    times = {name: [] for name in [*variants, "ref"]}
     for _ in range(reps):
-        fresh = R.Reference(np.asarray(s[0]), d, L, GAMMA0, ref.pi, ref.pj, ref.dij,
-                            n_step=N_STEP, dt=DT_EFF, r_cut=r_cut, skin=SKIN)
-        t = time.perf_counter()
-        fresh.advance(steps)
-        best = min(best, time.perf_counter() - t)
-        sigma = fresh.out[0]
-    out["ref_us_per_step"] = best / steps * 1e6
-    out["ref_pps"] = len(d) * steps / best
-    out["ref_sigma_sum0"] = float(sigma)
-    out["ref_rebuilds"] = fresh.rebuilds
+        for name, fn in [*runners.items(), ("ref", run_ref)]:
+            t0 = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - t0)
+    for name, ts in times.items():
+        best = min(ts)
+        out[f"{name}_us_per_step"] = best / steps * 1e6
+        out[f"{name}_pps"] = (1 if name == "ref" else b) * len(d) * steps / best
+    out["ref_sigma_sum0"] = float(last["ref"].out[0])
+    out["ref_rebuilds"] = last["ref"].rebuilds
     for name in variants:
         out[f"ratio_{name}"] = out[f"{name}_us_per_step"] / b / out["ref_us_per_step"]
-        out[f"sigma_reldiff_{name}"] = abs(out[f"{name}_sigma_sum0"] / sigma - 1.0)
+        out[f"ratio_{name}_paired"] = float(np.median(
+            np.asarray(times[name]) / b / np.asarray(times["ref"])))
+        out[f"sigma_reldiff_{name}"] = abs(out[f"{name}_sigma_sum0"] / out["ref_sigma_sum0"] - 1.0)
     return out
 
 
@@ -214,7 +231,8 @@ def print_row(o, variants):
     cols = [f"N={o['N']:5d} B={o['B']:3d} dev={o['devices']}"]
     for v in variants:
         cols.append(f"{v}: {o[f'{v}_us_per_step']:9.1f} us/step {o[f'{v}_pps']:.3g} p-steps/s "
-                    f"(compile {o[f'compile_{v}_s']:.1f} s) x{o[f'ratio_{v}']:.2f}")
+                    f"(compile {o[f'compile_{v}_s']:.1f} s) x{o[f'ratio_{v}']:.2f} "
+                    f"(paired median x{o[f'ratio_{v}_paired']:.2f})")
     cols.append(f"ref: {o['ref_us_per_step']:7.1f} us/sample-step")
     cols.append("Σσ vs ref " + " ".join(f"{o[f'sigma_reldiff_{v}']:.1e}" for v in variants))
     print(" | ".join(cols), flush=True)
