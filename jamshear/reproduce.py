@@ -45,6 +45,9 @@ PHIS = (0.870, 0.860, 0.850, 0.845)
 # fitted to the quick-scale runs with ``jamshear --cpu-devices 2`` (N = 256, B = 56 per
 # device: 18.6 µs per sample-step; N = 1000, B = 48: 48 µs, production chunk with the
 # stress sums and list rebuilds included; AQS N = 256: 876 s for 8 samples × 2000 steps).
+# Fitted before the third round of engine speed-ups (benchmarks/README.md), which made a
+# `jamshear --cpu-devices 2 run` of 16 N = 1000 samples × 3 cycles 54 → 46 s end to end:
+# the estimates err ~15 % high for the dynamics jobs.
 CPU_COST = {"sample_step": 5e-6, "particle_step": 4.3e-8, "record_particle": 1e-6,
             "aqs_step": 0.055}
 
