@@ -82,11 +82,11 @@ def _pair_pass_one(s, i, j, mask, dij, L, gamma, k):
     contact = mask & (c > 0)
     coef = jnp.where(contact, c, 0.0)
     f = lax.complex(coef * dx, coef * dy)
-    fy_x = f.real * dy
-    sigma = -jnp.sum(fy_x) / L**2
+    fx_y = f.real * dy
+    sigma = -jnp.sum(fx_y) / L**2
     force = lax.scatter_sub(_add_at(n, i, f, True), j[:, None], f, _SCATTER,
                             mode=_IN_BOUNDS)
-    return force, sigma, contact, -fy_x / L**2
+    return force, sigma, contact, -fx_y / L**2
 
 
 def pair_pass_complex(s, pairs: PairList, L, gamma, k):
