@@ -187,3 +187,26 @@ def test_per_pair_stress_of_the_kernel():
     np.testing.assert_allclose(got.sum(-1), np.asarray(sigma), rtol=1e-12)
     F_plain, _, _ = OD.pair_pass(s, pl, L, g, k)
     np.testing.assert_allclose(np.asarray(F.real), np.asarray(F_plain[..., 0]), atol=1e-13)
+
+
+def test_flat_batch_mode_equals_the_sample_map():
+    """``batch_mode="flat"`` (one system with offset indices, the default off CPU) gives
+    the numbers of the per-sample map to round-off: per-sample boxes, strains and k."""
+    s, pl, L, g = _batch([41, 42, 43, 44])
+    k = jnp.array([1.0, 0.6, 1.4, 2.0])
+    out_map = jax.jit(lambda *a: K.pair_pass_complex(*a, batch_mode="map"))(s, pl, L, g, k)
+    out_flat = jax.jit(lambda *a: K.pair_pass_complex(*a, batch_mode="flat"))(s, pl, L, g, k)
+    F0, sig0, c0, ps0 = (np.asarray(x) for x in out_map)
+    F1, sig1, c1, ps1 = (np.asarray(x) for x in out_flat)
+    np.testing.assert_array_equal(c1, c0)
+    scale = np.max(np.abs(F0))
+    assert scale > 1e-3 and np.max(np.abs(F1 - F0)) <= KERNEL_REL * scale
+    np.testing.assert_allclose(sig1, sig0, rtol=KERNEL_REL)
+    np.testing.assert_allclose(ps1, ps0, rtol=KERNEL_REL, atol=0)
+    # samples differ (else the offsets would not be exercised)
+    assert len(set(np.round(sig0, 12))) == 4
+    with pytest.raises(ValueError, match="batch_mode"):
+        K.pair_pass_complex(s, pl, L, g, k, batch_mode="vmap")
+    # the default on this (CPU) backend is the map
+    assert jax.default_backend() != "cpu" or np.array_equal(
+        np.asarray(jax.jit(K.pair_pass_complex)(s, pl, L, g, k)[0]), F0)

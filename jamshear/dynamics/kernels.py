@@ -25,9 +25,10 @@ What makes it faster on CPU (XLA), measured at N = 1000 (see benchmarks/README.m
   (N = 1000, 3456 slots, same process, interleaved);
 * gathers and scatters promise in-bounds indices (all list slots, padding included,
   point at particles ``0..N−1``) and the ``i`` side declares its indices sorted;
-* a batch is processed one sample at a time (``lax.map``): each sample's pair data stay
-  in cache, which measures faster than one flattened system once ``B·P`` exceeds the
-  cache (2× slower per sample at B = 8 on the benchmark machine).
+* on CPU a batch is processed one sample at a time (``lax.map``): each sample's pair
+  data stay in cache, which measures faster than one flattened system (N = 1000, B = 8:
+  24.2 against 28.8 µs per sample for the pair pass); on other backends the batch is one
+  flattened system (:func:`pair_pass_complex`, ``batch_mode``).
 
 The contact test and the force are evaluated as in the plain path (``r = sqrt(r²)``,
 ``c = k δ / r`` with ``δ = d_ij − r``, in contact iff ``δ > 0``, i.e. iff ``c > 0`` as long
@@ -40,6 +41,7 @@ from __future__ import annotations
 
 import math
 
+import jax
 import jax.numpy as jnp
 from jax import lax
 
@@ -67,8 +69,9 @@ def _add_at(n: int, idx, values, sorted_: bool = False):
                            mode=_IN_BOUNDS)
 
 
-def _pair_pass_one(s, i, j, mask, dij, L, gamma, k):
-    """One sample: ``s (N, 2)``, pair arrays ``(P,)``, scalars ``L, γ, k``."""
+def _pair_core(s, i, j, mask, dij, L, gamma, k):
+    """Forces ``(N,)`` complex, ``f_x y (P,)`` and contacts ``(P,)`` of one system
+    ``s (N, 2)``; ``L, γ, k`` scalars or per-pair ``(P,)``."""
     n = s.shape[0]
     sx, sy = s[:, 0], s[:, 1]
     dsx = _take(sx, i, True) - _take(sx, j)
@@ -82,18 +85,50 @@ def _pair_pass_one(s, i, j, mask, dij, L, gamma, k):
     contact = mask & (c > 0)
     coef = jnp.where(contact, c, 0.0)
     f = lax.complex(coef * dx, coef * dy)
-    fx_y = f.real * dy
-    sigma = -jnp.sum(fx_y) / L**2
     force = lax.scatter_sub(_add_at(n, i, f, True), j[:, None], f, _SCATTER,
                             mode=_IN_BOUNDS)
-    return force, sigma, contact, -fx_y / L**2
+    return force, f.real * dy, contact
 
 
-def pair_pass_complex(s, pairs: PairList, L, gamma, k):
+def _pair_pass_one(s, i, j, mask, dij, L, gamma, k):
+    """One sample: ``s (N, 2)``, pair arrays ``(P,)``, scalars ``L, γ, k``."""
+    force, fx_y, contact = _pair_core(s, i, j, mask, dij, L, gamma, k)
+    return force, -jnp.sum(fx_y) / L**2, contact, -fx_y / L**2
+
+
+def _pair_pass_flat(s, i, j, mask, dij, L, gamma, k):
+    """A batch ``s (B, N, 2)``, pairs ``(B, P)``, ``L, γ, k (B,)`` as one system of B·N
+    particles (indices offset by ``b N``; each sample's pairs keep their own box)."""
+    nb, n = s.shape[:2]
+    p = i.shape[-1]
+    off = (jnp.arange(nb, dtype=i.dtype) * n)[:, None]
+    per_pair = [jnp.broadcast_to(x[:, None], (nb, p)).reshape(-1) for x in (L, gamma, k)]
+    force, fx_y, contact = _pair_core(s.reshape(nb * n, 2), (i + off).reshape(-1),
+                                      (j + off).reshape(-1), mask.reshape(-1),
+                                      dij.reshape(-1), *per_pair)
+    fx_y = fx_y.reshape(nb, p)
+    L2 = (L**2)[:, None]
+    return (force.reshape(nb, n), -jnp.sum(fx_y, axis=-1) / L2[:, 0], contact.reshape(nb, p),
+            -fx_y / L2)
+
+
+def pair_pass_complex(s, pairs: PairList, L, gamma, k, batch_mode: str | None = None):
     """:func:`pair_pass` with the forces as complex numbers ``F_x + i F_y``, shape
     ``(..., N)`` (what the stepper consumes: no ``(..., N, 2)`` copy in between), and a
     fourth output, the per-pair stress ``σ_p = x y U'(r)/(r L²) = −f_x y/L²``
-    ``(..., P)`` (Eq. 6 before the pair sum; XLA drops it where it is not used)."""
+    ``(..., P)`` (Eq. 6 before the pair sum; XLA drops it where it is not used).
+
+    ``batch_mode`` (several samples): ``"map"`` runs the samples one after the other
+    (``lax.map``; measured faster on CPU: each sample's data stay in cache), ``"flat"``
+    treats the batch as one system with offset indices (one set of large kernels: what
+    an accelerator wants — chosen there by default, but not measured, as no GPU was lent
+    to this project yet; same numbers as ``"map"`` to round-off, tested). Default: ``"map"``
+    on the CPU backend, ``"flat"`` on any other.
+    """
+    if batch_mode is None:
+        batch_mode = "map" if jax.default_backend() == "cpu" else "flat"
+    if batch_mode not in ("map", "flat"):
+        raise ValueError(f"batch_mode={batch_mode!r} is not one of ['map', 'flat']")
     s = jnp.asarray(s)
     batch = s.shape[:-2]
     n, p = s.shape[-2], pairs.i.shape[-1]
@@ -104,6 +139,8 @@ def pair_pass_complex(s, pairs: PairList, L, gamma, k):
             pairs.mask.reshape(nb, p), pairs.dij.reshape(nb, p), *per_sample)
     if nb == 1:
         force, sigma, contact, pair_sigma = _pair_pass_one(*(a[0] for a in args))
+    elif batch_mode == "flat":
+        force, sigma, contact, pair_sigma = _pair_pass_flat(*args)
     else:
         force, sigma, contact, pair_sigma = lax.map(lambda a: _pair_pass_one(*a), args)
     return (force.reshape(batch + (n,)), sigma.reshape(batch), contact.reshape(batch + (p,)),
