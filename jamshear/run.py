@@ -224,10 +224,20 @@ def _batch_specs(tree):
 
 def _shard_over_batch(chunk, mesh):
     """Run ``chunk`` with the sample axis split over the devices of ``mesh`` (each
-    device advances its own flattened sub-batch; no communication but the flags)."""
-    from jax.sharding import PartitionSpec
+    device advances its own flattened sub-batch; no communication but the flags).
+
+    The inputs are placed with the batch sharding before every call. Without that the
+    first call (host or single-device inputs) and the next ones (the previous call's
+    sharded outputs) have different input shardings, and ``jit`` compiled the chunk a
+    second time in the second call (~1.5 s at N = 1000; in ``bench_ensemble.py`` this
+    looked like a fixed cost of several ms per step)."""
+    from jax.sharding import NamedSharding, PartitionSpec
 
     compiled = {}
+
+    def place(tree):
+        return jax.device_put(tree, jax.tree.map(lambda s: NamedSharding(mesh, s),
+                                                 _batch_specs(tree)))
 
     def call(state, acc, system, nsteps):
         if "f" not in compiled:
@@ -237,8 +247,10 @@ def _shard_over_batch(chunk, mesh):
                          PartitionSpec())
             compiled["f"] = jax.jit(jax.shard_map(chunk, mesh=mesh, in_specs=in_specs,
                                                   out_specs=out_specs, check_vma=False))
-        return compiled["f"](state, acc, system, jnp.asarray(nsteps))
+        state, acc, system = place((state, acc, system))
+        return compiled["f"](state, acc, system, place(jnp.asarray(nsteps)))
 
+    call.compiled = compiled  # for tests: the jitted function, once built
     return call
 
 

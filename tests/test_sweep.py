@@ -118,6 +118,38 @@ def test_run_on_two_host_devices_equals_one_device(tmp_path, one_process):
             np.testing.assert_allclose(b[k][()], a[k][()], rtol=1e-10, atol=0)
 
 
+def test_sharded_chunk_compiles_once():
+    """On 2 host devices a chunk is compiled once, not again when it is next called with
+    the previous call's sharded outputs (it was, ~1.5 s per run at N = 1000)."""
+    script = textwrap.dedent("""
+        import jax, jax.numpy as jnp, numpy as np
+        jax.config.update("jax_enable_x64", True)
+        from jamshear import accumulate as A, pairs as P, run as R
+        from jamshear.dynamics.overdamped import ListParams, System, overdamped
+        n, b = 32, 4
+        rng = np.random.default_rng(0)
+        d = np.tile(np.r_[np.ones(n // 2), np.full(n // 2, 1 / 1.4)], (b, 1))
+        L = np.sqrt(np.sum(np.pi * d**2 / 4, -1) / 0.8)
+        s = jnp.asarray(rng.uniform(0, 1, (b, n, 2)))
+        lp = ListParams(1.0, 0.3, 512)
+        system = System(jnp.asarray(L), jnp.asarray(d), jnp.full(b, 0.01), jnp.ones(b),
+                        jnp.ones(b))
+        cfg = R.make_config(0.01, 0.5, samples=b, cycles=2, dt=0.01)
+        state = overdamped(40, 0.01, lp).init(s, system)
+        acc = A.init(b, n, 512, cfg.K)
+        chunk = R._make_chunk(40, 0.01, lp, cfg, False, R.batch_mesh())
+        out = chunk(state, acc, system, 3)
+        out = chunk(out[0], out[1], system, 5)
+        jax.block_until_ready(out)
+        print("cache", chunk.compiled["f"]._cache_size(), len(jax.devices()))
+    """)
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    r = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
+                       text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split()[-3:] == ["cache", "1", "2"], r.stdout
+
+
 def test_cpu_devices_refused_once_jax_runs_with_another_count(capsys):
     import jax
 
