@@ -222,3 +222,26 @@ def test_dt_beyond_stability_limit_refused(reference_packing):
     pk = _ref_packings(reference_packing)
     with pytest.raises(ParameterError, match=r"dt=0\.4 .*stability"):
         R.run(pk, R.make_config(0.01, 1e-2, samples=1, dt=0.4, cycles=1), progress=False)
+
+
+def test_max_eigenvalue_against_the_dense_hessian(reference_packing):
+    """The power iteration behind the Δt check (jitted) against numpy's eigenvalues of the
+    dense Hessian of the reference packing (analysis.linear.hessian_terms): a Rayleigh
+    quotient never exceeds λ_max, and here 200 iterations converge to it (6e-9)."""
+    import jax.numpy as jnp
+
+    from jamshear import pairs as P
+    from jamshear.analysis import linear as LIN
+    from jamshear.dynamics.overdamped import max_eigenvalue
+
+    r = jnp.asarray(reference_packing["positions"])
+    d = jnp.asarray(reference_packing["diameters"])
+    L = float(reference_packing["L"])
+    pl = P.build(r / L, d, L, 0.0, float(d.max()) + 0.3, 2048)
+    lam = np.linalg.eigvalsh(np.asarray(LIN.hessian_terms(r, pl, L)[0]))
+    lam_max = float(np.max(np.abs(lam)))
+    est = float(max_eigenvalue(r / L, pl, L, 1.0))
+    assert lam_max > 0 and est <= lam_max * (1 + 1e-10)
+    assert est >= (1 - 1e-6) * lam_max
+    # k scales the spectrum
+    np.testing.assert_allclose(float(max_eigenvalue(r / L, pl, L, 2.5)), 2.5 * est, rtol=1e-10)

@@ -14,6 +14,7 @@ wrapped: ``L s`` is the unwrapped non-affine trajectory.
 from __future__ import annotations
 
 import math
+from functools import partial
 from typing import Callable, NamedTuple
 
 import jax
@@ -170,10 +171,13 @@ def from_config(n_step: int, dt_eff: float, lp: ListParams, config) -> Stepper:
     return overdamped(n_step, dt_eff, lp)
 
 
+@partial(jax.jit, static_argnames="iters")
 def max_eigenvalue(s, pairs: P.PairList, L, k=1.0, iters: int = 200):
     """Spectral radius of the Hessian at γ = 0 by power iteration on Hessian–vector
     products of the real-coordinate energy, one sample ``(N, 2)``; used to refuse
-    time steps beyond the Euler stability limit ``Δt < 2ζ/λ_max``."""
+    time steps beyond the Euler stability limit ``Δt < 2ζ/λ_max``. (Jitted: the samples
+    of a packing file share one compilation — unjitted, the power-iteration loop was
+    compiled anew for every sample, ~0.35 s each at N = 1000.)"""
     def grad_r(r):
         return jax.grad(lambda x: E.energy(x / L, pairs, L, 0.0, k))(r)
 
