@@ -51,8 +51,7 @@ def whole_batch_rebuild(pairs, s, system, gamma, lp, per_pair=()):
 
     def rebuild(args):
         old, extra = args
-        new = P.build_fn(s, system.diameters, system.L, gamma, lp.r_cut + lp.skin,
-                         lp.capacity)
+        new = lp.build(s, system.diameters, system.L, gamma)  # the shipped list rule
         new = new._replace(overflow=new.overflow | old.overflow)
         extra_new = tuple(P.carry_over(old, new, v, n, fill=jnp.zeros((), v.dtype))
                           for v in extra)

@@ -214,8 +214,7 @@ _cycle_jit = jax.jit(_cycle, static_argnums=(5,))
 
 def _initial(s, diameters, L, k, cfg):
     zero = jnp.zeros_like(L)
-    pairs = P.build_fn(s, diameters, L, zero, cfg.lp.r_cut + cfg.lp.skin, cfg.lp.capacity,
-                       cfg.lp.skin)
+    pairs = cfg.lp.build(s, diameters, L, zero)
     z = jnp.zeros(pairs.i.shape, bool)
     s, pairs, _, fm, _ = minimize(s, pairs, (z, z.astype(jnp.int32)), L, diameters, zero,
                                   k, cfg)
@@ -234,7 +233,7 @@ _initial_jit = jax.jit(_initial, static_argnums=(4,))
 
 def _rebuild_state(state: AQSState, diameters, L, lp: ListParams) -> AQSState:
     """Re-allocate the pair lists with ``lp.capacity`` (overflow), keeping per-pair data."""
-    new = P.build(state.s, diameters, L, state.gamma, lp.r_cut + lp.skin, lp.capacity, lp.skin)
+    new = lp.build(state.s, diameters, L, state.gamma, jit=True)
     n = state.s.shape[-2]
     return state._replace(
         pairs=new,

@@ -575,8 +575,7 @@ def _record_jit(state, system, sigma, contact, fresh):
 def _reallocate(state, acc, system, lp: ListParams, n_step):
     theta = (2 * jnp.pi / n_step) * jnp.mod(state.step, n_step)
     gamma = system.gamma0 * jnp.sin(theta)
-    new = P.build(state.s, system.diameters, system.L, gamma, lp.r_cut + lp.skin, lp.capacity,
-                  lp.skin)
+    new = lp.build(state.s, system.diameters, system.L, gamma, jit=True)
     acc = _carry_pairs(acc, state.pairs, new, state.s.shape[-2])
     return state._replace(pairs=new), acc
 

@@ -44,6 +44,12 @@ class ListParams(NamedTuple):
     skin: float  # list skin [d0]
     capacity: int  # pairs per sample
 
+    def build(self, s, diameters, L, gamma, jit: bool = False) -> P.PairList:
+        """The time loops' half pair list: each pair within ``d_ij + skin``
+        (:func:`jamshear.pairs.build` with ``skin=``); ``jit=True`` from host code."""
+        build = P.build if jit else P.build_fn
+        return build(s, diameters, L, gamma, self.r_cut + self.skin, self.capacity, self.skin)
+
 
 class OverdampedState(NamedTuple):
     s: Array  # (B, N, 2) fractional coordinates, unwrapped
@@ -105,7 +111,7 @@ def maybe_rebuild(pairs: P.PairList, s, system: System, gamma, lp: ListParams,
 
     def build(args):
         old, extra, s1, d1, L1, g1 = args
-        new = P.build_fn(s1, d1, L1, g1, lp.r_cut + lp.skin, lp.capacity, lp.skin)
+        new = lp.build(s1, d1, L1, g1)
         new = new._replace(overflow=new.overflow | old.overflow)
         return new, tuple(P.carry_over(old, new, v, n, fill=jnp.zeros((), v.dtype))
                           for v in extra)
@@ -138,9 +144,7 @@ def overdamped(n_step: int, dt_eff: float, lp: ListParams) -> Stepper:
         s = jnp.asarray(s)
         step = jnp.asarray(step, jnp.int64)
         gamma = system.gamma0 * jnp.sin(2 * jnp.pi * jnp.mod(step, n_step) / n_step)
-        pairs = P.build_fn(s, system.diameters, system.L, gamma, lp.r_cut + lp.skin,
-                           lp.capacity, lp.skin)
-        return OverdampedState(s, pairs, step)
+        return OverdampedState(s, lp.build(s, system.diameters, system.L, gamma), step)
 
     def step(state: OverdampedState, system: System, per_pair=()):
         theta = (2 * jnp.pi / n_step) * jnp.mod(state.step, n_step)

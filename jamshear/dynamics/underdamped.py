@@ -163,8 +163,7 @@ def underdamped(n_step: int, dt_eff: float, lp: ListParams, mass: float = 1.0,
         s = jnp.asarray(s)
         step = jnp.asarray(step, jnp.int64)
         gamma = system.gamma0 * jnp.sin(c * jnp.mod(step, n_step))
-        pairs = P.build_fn(s, system.diameters, system.L, gamma, lp.r_cut + lp.skin,
-                           lp.capacity, lp.skin)
+        pairs = lp.build(s, system.diameters, system.L, gamma)
         p = jnp.zeros_like(s) if p is None else jnp.asarray(p, s.dtype)
         return UnderdampedState(s, pairs, step, p)
 
