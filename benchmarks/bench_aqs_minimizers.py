@@ -1,7 +1,7 @@
 """AQS strain steps: jax-md FIRE against optax L-BFGS (jamshear.aqs minimisers).
 
 Task: one AQS cycle (M strain steps along γ0 sin θ, minimisation to max|F| ≤ ftol after
-each) of the independent reference packing (../shared/reference, N = 256, φ = 0.87),
+each) of the independent reference packing (tests/data/reference, N = 256, φ = 0.87),
 starting from its minimum at γ = 0. Both minimisers run the same compiled cycle of
 ``jamshear.aqs`` (same energy, forces, pair list and rebuild logic); only the
 minimiser differs. Compile time (``lower().compile()``) is separated from run time
@@ -30,7 +30,7 @@ from jamshear import pairs as P  # noqa: E402
 from jamshear.analysis import moduli  # noqa: E402
 from jamshear.dynamics.overdamped import ListParams  # noqa: E402
 
-REF = Path(__file__).resolve().parents[1].parent / "shared" / "reference"
+REF = Path(__file__).resolve().parents[1] / "tests" / "data" / "reference"
 
 
 def one(minimizer, s0, diam, L, g0, M, ftol, repeat, skin=0.3):

@@ -24,7 +24,7 @@ class Cluster(NamedTuple):
 
 
 def initialize(coordinator: str | None = None, num_processes: int | None = None,
-               process_id: int | None = None, timeout_s: int = 3600) -> Cluster:
+               process_id: int | None = None) -> Cluster:
     """Initialise ``jax.distributed`` and return this process's part of the work.
 
     With no arguments JAX detects the cluster (e.g. ``SLURM_*`` variables); otherwise
@@ -53,10 +53,12 @@ def initialize(coordinator: str | None = None, num_processes: int | None = None,
     part, parts = jax.process_index(), jax.process_count()
 
     def barrier(name: str) -> None:
-        from jax._src import distributed as _dist  # the coordination-service client
+        # JAX's public barrier: a tiny all-reduce over every device of every process,
+        # which returns only when all processes have reached it (no timeout of its own:
+        # the cluster's job time limit ends a hung sweep).
+        from jax.experimental import multihost_utils
 
-        client = _dist.global_state.client
-        if client is not None and parts > 1:
-            client.wait_at_barrier(name, timeout_in_ms=timeout_s * 1000)
+        if parts > 1:
+            multihost_utils.sync_global_devices(name)
 
     return Cluster(part, parts, barrier)

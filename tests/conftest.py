@@ -8,18 +8,17 @@ import pytest
 
 jax.config.update("jax_enable_x64", True)
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared"
-REFERENCE = SHARED / "reference"
+# Independent reference data, vendored with its provenance (tests/data/reference/PROVENANCE.md).
+REFERENCE = Path(__file__).resolve().parent / "data" / "reference"
 
 
 @pytest.fixture(scope="session")
 def reference_packing():
-    """The independent N = 256, φ = 0.87 packing of ../shared/reference/ and its numbers."""
+    """The independent N = 256, φ = 0.87 packing of tests/data/reference/ and its numbers
+    (computed outside jamshear: tests/data/reference/PROVENANCE.md)."""
     import json
 
     path = REFERENCE / "packing_N256_phi087.npz"
-    if not path.exists():
-        pytest.skip(f"reference packing not found at {path}")
     d = np.load(path)
     ref = json.loads((REFERENCE / "reference.json").read_text())
     return {

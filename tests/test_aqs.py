@@ -1,7 +1,7 @@
 """AQS oscillatory shear (jamshear.aqs) against linear response and physical facts.
 
 Independent references: the static modulus G = 0.05113785 and G_aff of the reference
-packing (../shared/reference, computed outside jamshear); the exact small-step energy
+packing (tests/data/reference, computed outside jamshear); the exact small-step energy
 budget D = ½ L² (G_aff − G) Σ Δγ² of a reversible loop; forces recomputed from stored
 positions on a freshly built pair list.
 """

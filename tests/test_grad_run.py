@@ -2,7 +2,7 @@
 
 References: central finite differences of the same function (run), the engine
 jamshear.run.run (same Euler scheme with list rebuilds), the independent static
-modulus of ../shared/reference, and the compiled memory of the reverse pass.
+modulus of tests/data/reference, and the compiled memory of the reverse pass.
 """
 
 import jax

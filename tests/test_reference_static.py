@@ -1,4 +1,4 @@
-"""Static quantities of the independent reference packing (../shared/reference/, computed
+"""Static quantities of the independent reference packing (tests/data/reference/, computed
 by codes that are not jamshear) against jamshear's energy module.
 
 Tolerance: REFERENCE_STATIC_REL — the same formulae in float64 on the same positions, so
