@@ -1,22 +1,16 @@
-"""Reproduce the paper's figures: recipes, cached runs, figures and ``report.md``.
+"""The runs behind the paper's figures: scales (recipes), the jobs they plan, their cost
+model, and running / caching / reading one job's run file.
 
-``reproduce(scale, out)`` plans the runs a recipe needs (:func:`plan`), prints their
-estimated cost, runs what is missing (each run is one batched :func:`jamshear.run.run`
-call mixing φ and γ0 per sample, cached as ``out/runs/<name>.h5`` and resumed from
-``out/runs/<name>.ckpt`` after an interruption), then draws every figure with
-:mod:`jamshear.plot` (``out/<figure>.png``) and writes ``out/report.md`` with the numbers
-behind each figure and the parameters. A cached run is reused when its stored job key
-(recipe parameters of that run and the packing hash) matches; packings are cached as
-``out/packings_N<N>.h5``.
+Nothing here draws or writes text: :mod:`jamshear.reproduce.figures` turns the run files
+into figures and :mod:`jamshear.reproduce.report` into ``report.md``.
 
 Scales (docs/reproduce.md):
 
 * ``tiny``: N = 64, 2 samples, ω = 0.05, 3 cycles — the whole set in a minute or two
   (tests, CI, notebooks). Physics is only indicative (finite size, short n_c).
 * ``quick``: N = 256, 4 samples, ω = 1e-2 (and 1e-3 for the frequency figures),
-  n_c = 20; the yield runs at N = 1000, n_c = 100 (the issue measured that N = 256
-  stays absorbing far above the paper's γ_c). ~80 min on a 2-core CPU with
-  ``jamshear --cpu-devices 2`` (55 of them the N = 1000 yield runs; docs/reproduce.md).
+  n_c = 20; the yield runs at N = 1000, n_c = 100 (N = 256 stays absorbing far above
+  the paper's γ_c). ~80 min on a 2-core CPU with ``jamshear --cpu-devices 2``.
 * ``paper``: N = 1000, ω = 1e-4 (1e-3…1e-5 for the frequency figures), n_c = 20 and
   100 for yielding: a GPU job; only the estimate is printed unless ``yes=True``.
 
@@ -217,7 +211,7 @@ def estimate(job: Job, recipe: Recipe, devices: int = 1) -> dict:
 def packings_for(recipe: Recipe, N: int, samples: int, out: Path, log=print):
     """Packings of every φ (φ-major, ``samples`` each), cached; returns
     ``(Packings, phi_J per sample or None)``. All φ come from one seed: the lowest φ is
-    prepared, then compressed step by step to the next (SPEC §3 protocol)."""
+    prepared, then compressed step by step to the next (docs/model.md §3 protocol)."""
     from jamshear import packing as PK
     from jamshear.io import Packings, read_packings, write_packings
 
@@ -370,9 +364,6 @@ class Run:
         return self._theory
 
 
-# ------------------------------------------------------------------ the driver
-
-
 def resolve_figures(figures) -> list[str]:
     if figures is None or figures == "all":
         return list(FIGURES)
@@ -388,111 +379,6 @@ def resolve_figures(figures) -> list[str]:
                                      "(or a prefix like fig2, figS_ncc)")
             out += [h for h in hits if h not in out]
     return out
-
-
-def reproduce(scale: str = "tiny", out="reproduce", figures=None, *, yes: bool = True,
-              recipe: Recipe | None = None, log=print) -> dict:
-    """Run what is missing, draw the figures and write ``report.md``.
-
-    Returns ``{"figures": {name: path}, "skipped": {name: why}, "runs": [...],
-    "new_runs": int, "report": path, "estimate": ...}``; with ``yes=False`` only the
-    estimate is computed and printed (nothing runs) and ``figures`` is empty.
-    """
-    if recipe is None:
-        if scale not in RECIPES:
-            raise ParameterError(f"scale={scale!r} is not one of {sorted(RECIPES)}")
-        recipe = RECIPES[scale]
-    out = Path(out)
-    names = resolve_figures(figures)
-    jobs = plan(recipe)
-    todo = needed_jobs(jobs, names, recipe, out)
-    skipped = {}
-    for f in names:
-        missing = [k for k in FIGURES[f][0] if not any(k in j.kinds for j in jobs)]
-        if missing:
-            skipped[f] = f"needs {missing}, not available in this jamshear"
-    import jax
-
-    devices = jax.local_device_count()
-    est = {j.name: estimate(j, recipe, devices) for j in todo}
-    new = [j for j in todo if not cached(j, recipe, out)]
-    total = sum(est[j.name]["cpu_seconds"] for j in new)
-    log(f"scale {recipe.scale}: {len(todo)} runs ({len(todo) - len(new)} cached), "
-        f"{len(names)} figures")
-    for j in todo:
-        e = est[j.name]
-        log(f"  {j.name:40s} {e['samples']:4d} samples  {e['steps']:.3g} steps  "
-            f"{e['particle_steps']:.3g} particle-steps  ~{e['cpu_seconds'] / 60:.1f} min"
-            + ("  [cached]" if j not in new else ""))
-    log(f"estimated wall time of the new runs: ~{total / 60:.1f} min on {devices} "
-        f"device(s) at the CPU cost of CPU_COST {CPU_COST} (one core per device; "
-        "jamshear --cpu-devices N uses N cores); a GPU is much faster for large batches")
-    result = {"figures": {}, "skipped": skipped, "runs": [], "new_runs": 0,
-              "estimate": est, "report": None}
-    if not yes:
-        log("not running (pass --yes to start)")
-        return result
-    ctx, timings = _ensure(recipe, out, jobs, todo, new, log)
-    result["new_runs"] = len(timings)
-    RF = _figures_module()
-    sections = []
-    for f in names:
-        if f in skipped:
-            continue
-        t0 = time.time()
-        fig, text = getattr(RF, f)(ctx)
-        path = out / f"{f}.png"
-        fig.savefig(path, dpi=110)
-        import matplotlib.pyplot as plt
-
-        plt.close(fig)
-        result["figures"][f] = str(path)
-        sections.append((f, text, time.time() - t0))
-    result["runs"] = [{"name": j.name, "kinds": j.kinds, **est[j.name],
-                       "wall_seconds": float(runs_attr(out, j, "wall_seconds")),
-                       "new": j.name in timings} for j in todo]
-    result["report"] = str(out / "report.md")
-    RF.write_report(out / "report.md", recipe, ctx, result, sections)
-    log(f"wrote {len(result['figures'])} figures and {result['report']}")
-    return result
-
-
-def _figures_module():
-    from jamshear import reproduce_figures as RF
-
-    return RF
-
-
-def context(scale: str = "tiny", out="reproduce-tiny", figures=None, log=print):
-    """Run what the figures need (reusing the cache in ``out``) and return the
-    :class:`jamshear.reproduce_figures.Context` the figure functions take (notebooks)."""
-    recipe = RECIPES[scale]
-    out = Path(out)
-    jobs = plan(recipe)
-    todo = needed_jobs(jobs, resolve_figures(figures), recipe, out)
-    new = [j for j in todo if not cached(j, recipe, out)]
-    return _ensure(recipe, out, jobs, todo, new, log)[0]
-
-
-def _ensure(recipe, out, jobs, todo, new, log):
-    RF = _figures_module()
-    out.mkdir(parents=True, exist_ok=True)
-    timings = {}
-    by_n = {}
-    for j in todo:
-        by_n.setdefault(j.N, max(jj.samples for jj in jobs if jj.N == j.N))
-    pks = {N: packings_for(recipe, N, s, out, log) for N, s in by_n.items()}
-    for j in new:
-        log(f"running {j.name} ({', '.join(j.kinds)}) ...")
-        timings[j.name] = run_job(j, recipe, pks[j.N][0], by_n[j.N], out, log)
-        log(f"  done in {timings[j.name]:.0f} s")
-    runs = {}
-    for j in todo:
-        r = Run(out / "runs" / f"{j.name}.h5", j)
-        for k in j.kinds:
-            runs.setdefault(k, []).append(r)
-    phi_j = RF.phi_j_used(recipe, pks[recipe.N][1] if recipe.N in pks else None)
-    return RF.Context(recipe, runs, pks, phi_j), timings
 
 
 def runs_attr(out: Path, job: Job, name: str):

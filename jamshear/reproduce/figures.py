@@ -1,5 +1,5 @@
 """Arrays behind each figure of ``jamshear reproduce`` (from cached run files), the
-figure itself (:mod:`jamshear.plot`) and the report text.
+figure itself (:mod:`jamshear.plot`) and its section of the report.
 
 Each figure function takes a :class:`Context` and returns ``(Figure, markdown)``; the
 markdown holds the numbers drawn (ensemble means ± standard errors over samples, with
@@ -11,14 +11,14 @@ from __future__ import annotations
 import numpy as np
 
 from jamshear import plot as PL
+from jamshear.reproduce.recipes import PUBLISHED_PHI_J
+from jamshear.reproduce.report import mean_se, pm, table
 
 PAPER_BRACKETS = {0.870: (0.04, 0.08), 0.860: (0.04, 0.05), 0.850: (0.02, 0.03),
                   0.845: (0.01, 0.02)}
 
 
 def phi_j_used(recipe, phi_j_samples):
-    from jamshear.reproduce import PUBLISHED_PHI_J
-
     if recipe.phi_j == "packing" and phi_j_samples is not None:
         pj = np.asarray(phi_j_samples, float)
         return float(pj.mean()), (f"per packing: mean of {pj.size} decompressed samples, "
@@ -43,34 +43,9 @@ class Context:
         return sorted(self.runs.get("omega", []), key=lambda r: -r.job.omega)
 
 
-def _ms(x):
-    x = np.asarray(x, float)
-    if x.size == 0:
-        return np.nan, np.nan, 0
-    se = x.std(ddof=1) / np.sqrt(x.size) if x.size > 1 else 0.0
-    return float(x.mean()), float(se), int(x.size)
-
-
 def _nearest(values, target):
     v = np.asarray(sorted(set(values)), float)
     return float(v[np.argmin(np.abs(np.log(v) - np.log(target)))])
-
-
-def _table(header, rows):
-    out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    for r in rows:
-        out.append("| " + " | ".join(_fmt(x) for x in r) + " |")
-    return "\n".join(out) + "\n"
-
-
-def _fmt(x):
-    if isinstance(x, (float, np.floating)):
-        return "nan" if not np.isfinite(x) else f"{x:.4g}"
-    return str(x)
-
-
-def _pm(m, e):
-    return "nan" if not np.isfinite(m) else f"{m:.4g} ± {e:.2g}"
 
 
 def _sweep_gammas(ctx, kind):
@@ -95,7 +70,7 @@ def _grid(ctx, kind, key, phis, absorbing_only=False, source="data"):
                 continue
             F[a, b] = run.data["absorbing"][idx_all].mean()
             idx = run.idx(phi, g, absorbing_only)
-            M[a, b], E[a, b], C[a, b] = _ms(np.asarray(src[key])[idx])
+            M[a, b], E[a, b], C[a, b] = mean_se(np.asarray(src[key])[idx])
     return np.asarray(gs), M, E, C, F
 
 
@@ -125,7 +100,7 @@ def _bracket_table(phis, br, source):
     rows = [(f"{p:.3f}", text(lo, hi),
              "{}–{}".format(*PAPER_BRACKETS.get(round(p, 3), ("?", "?"))))
             for p, (lo, hi) in zip(phis, br)]
-    return f"Yield brackets from the {source}:\n\n" + _table(
+    return f"Yield brackets from the {source}:\n\n" + table(
         ["phi", "gamma_c bracket", "paper (N=1000, ω=1e-4, n_c=100)"], rows)
 
 
@@ -165,7 +140,7 @@ def fig1_trajectories(ctx):
             for g, i, p, s, tr in ((ga, ia, pa, st[0], A), (gp, ip, pp, st[1], P))]
     text = (f"φ = {ctx.phi0}, ω = {run.job.omega:g}, N = {run.job.N}, n_c = {run.job.cycles}; "
             "one particle of one sample (largest n = 2 Fourier mode when absorbing, largest "
-            "last-cycle displacement when plastic).\n\n" + _table(
+            "last-cycle displacement when plastic).\n\n" + table(
                 ["gamma0", "sample", "particle", "state", "|r(end)-r(end of n_c-1)| [d0]",
                  "loop extent [d0]", "dr(n_c) of sample [d0]"], rows)
             + "\nPaper: closed non-trivial loop at γ0 = 0.02, open trajectory at γ0 = 0.1.\n")
@@ -178,10 +153,10 @@ def fig2_storage(ctx):
     _, GT, _, _, _ = _grid(ctx, "sweep", "G_T", phis, True, "theory")
     br, src = brackets(ctx, phis)
     fig = PL.fig2_storage(gs, G, Ge, GT, F, phis, ctx.phi_j, br)
-    rows = [(f"{p:.3f}", g, _pm(G[a, b], Ge[a, b]), GT[a, b], F[a, b], int(C[a, b]))
+    rows = [(f"{p:.3f}", g, pm(G[a, b], Ge[a, b]), GT[a, b], F[a, b], int(C[a, b]))
             for a, p in enumerate(phis) for b, g in enumerate(gs) if np.isfinite(F[a, b])]
     text = (f"φ_J = {ctx.phi_j:.4f} ({ctx.phi_j_note}).\n\n"
-            + _table(["phi", "gamma0", "G' ± SE", "G'_T (absorbing)", "fraction absorbing",
+            + table(["phi", "gamma0", "G' ± SE", "G'_T (absorbing)", "fraction absorbing",
                       "samples"], rows) + "\n" + _bracket_table(phis, br, src)
             + "\nPaper (Fig. 2): G' decreases with γ0 already in the absorbing state (SAS), "
             "G'_T follows G', and G'/√(φ−φ_J) collapses against γ0/(φ−φ_J).\n")
@@ -207,7 +182,7 @@ def _omega_series(ctx, gamma0, key, absorbing_only):
         idx = r.idx(ctx.phi0, g, absorbing_only)
         if idx.size == 0:
             idx = r.idx(ctx.phi0, g)
-        out.append((r.job.omega, *_ms(r.data[key][idx]), r.data["absorbing"][r.idx(ctx.phi0, g)].mean()))
+        out.append((r.job.omega, *mean_se(r.data[key][idx]), r.data["absorbing"][r.idx(ctx.phi0, g)].mean()))
     return np.asarray(out)
 
 
@@ -222,16 +197,16 @@ def fig3_loss(ctx):
     if ctx.has("aqs"):
         r = ctx.run("aqs")
         g = _nearest([g for _, g in r.job.groups], 0.01)
-        m, e, n = _ms(r.data["G_loss"][r.idx(ctx.phi0, g)])
-        aqs, aqs_txt = m, f"AQS (ω → 0), γ0 = {g:g}: G'' = {_pm(m, e)} ({n} samples)"
+        m, e, n = mean_se(r.data["G_loss"][r.idx(ctx.phi0, g)])
+        aqs, aqs_txt = m, f"AQS (ω → 0), γ0 = {g:g}: G'' = {pm(m, e)} ({n} samples)"
     fig = PL.fig3_loss(gs, Gpp, Ge, GT, phis, w[:, 0], w[:, 1], w[:, 2], lw, lin_gpp, aqs)
-    rows = [(f"{p:.3f}", g, _pm(Gpp[a, b], Ge[a, b]), GT[a, b], int(C[a, b]))
+    rows = [(f"{p:.3f}", g, pm(Gpp[a, b], Ge[a, b]), GT[a, b], int(C[a, b]))
             for a, p in enumerate(phis) for b, g in enumerate(gs)]
     lin_at = np.interp(np.log(w[:, 0]), np.log(lw), lin_gpp)
-    rows_w = [(om, _pm(m, e), int(n), fa, li, m / li) for (om, m, e, n, fa), li in zip(w, lin_at)]
-    text = ("(a) absorbing samples only:\n\n" + _table(
+    rows_w = [(om, pm(m, e), int(n), fa, li, m / li) for (om, m, e, n, fa), li in zip(w, lin_at)]
+    text = ("(a) absorbing samples only:\n\n" + table(
         ["phi", "gamma0", "G'' ± SE", "G''_T", "absorbing samples"], rows)
-        + f"\n(b) φ = {ctx.phi0}, γ0 = 0.01 (nearest):\n\n" + _table(
+        + f"\n(b) φ = {ctx.phi0}, γ0 = 0.01 (nearest):\n\n" + table(
             ["omega", "G'' ± SE", "samples", "fraction absorbing", "linear response G''",
              "ratio"], rows_w) + f"\n{aqs_txt}.\n\nPaper (Fig. 3): G'' roughly flat in γ0 and φ "
         "in the absorbing state, G''_T ≈ G''; G'' levels off to a non-zero value as ω → 0 "
@@ -270,15 +245,15 @@ def fig5_fourier(ctx):
     for g in gs:
         idx = run.idx(ctx.phi0, g, True)
         idx = idx if idx.size else run.idx(ctx.phi0, g)
-        a1.append(_ms([float(magnitudes(run.data["fourier/a"][i][None])[0]) for i in idx]))
-        b1.append(_ms([float(magnitudes(run.data["fourier/b"][i][None])[0]) for i in idx]))
+        a1.append(mean_se([float(magnitudes(run.data["fourier/a"][i][None])[0]) for i in idx]))
+        b1.append(mean_se([float(magnitudes(run.data["fourier/b"][i][None])[0]) for i in idx]))
     a1, b1 = np.asarray(a1), np.asarray(b1)
     fig = PL.fig5_fourier(np.arange(1, K + 1), mags, gs, a1[:, 0], b1[:, 0], a1[:, 1], b1[:, 1])
     rows_b = [(g, a1[j, 0] / g, b1[j, 0] / g, int(a1[j, 2])) for j, g in enumerate(gs)]
-    text = ("(a) magnitudes a⁽ⁿ⁾, b⁽ⁿ⁾ at φ = 0.87, γ0 ≈ 0.02:\n\n" + _table(
+    text = ("(a) magnitudes a⁽ⁿ⁾, b⁽ⁿ⁾ at φ = 0.87, γ0 ≈ 0.02:\n\n" + table(
         ["omega", "gamma0", "n", "a(n)", "b(n)", "samples"], rows)
         + "\n(b) first harmonic over γ0 (absorbing samples where any):\n\n"
-        + _table(["gamma0", "a(1)/gamma0", "b(1)/gamma0", "samples"], rows_b)
+        + table(["gamma0", "a(1)/gamma0", "b(1)/gamma0", "samples"], rows_b)
         + "\nPaper (Fig. 5): a⁽¹⁾ the largest, higher modes non-zero, little ω dependence; "
         "a⁽¹⁾/γ0 and b⁽¹⁾/γ0 nearly independent of γ0.\n")
     return fig, text
@@ -302,7 +277,7 @@ def figS_moduli_vs_cycles(ctx):
     cyc = np.arange(1, run.job.cycles + 1)
     fig = PL.moduli_vs_cycles(cyc, G, Ge, H, He, [f"$\\gamma_0$={g:g}" for g in sel])
     return fig, (f"φ = {ctx.phi0}, N = {run.job.N} (only one N: the N = 4000 comparison of "
-                 "Fig. S5 is not run).\n\n" + _table(["gamma0", "cycle", "G'", "G''"], rows)
+                 "Fig. S5 is not run).\n\n" + table(["gamma0", "cycle", "G'", "G''"], rows)
                  + "\nPaper (Fig. S6): steady for n_c ≥ 20.\n")
 
 
@@ -316,7 +291,7 @@ def figS_dr_vs_cycles(ctx):
     fig = PL.dr_vs_cycles(cyc, dr, [f"$\\gamma_0$={g:g}" for g in sel], run.attrs.get("d_c", 1e-4))
     rows = [(g, c + 1, d[c]) for g, d in zip(sel, dr) for c in range(run.job.cycles)]
     return fig, (f"φ = {phi}, N = {run.job.N}, ensemble mean of dr(n) = min_m dr_m(n).\n\n"
-                 + _table(["gamma0", "n", "dr [d0]"], rows)
+                 + table(["gamma0", "n", "dr [d0]"], rows)
                  + "\nPaper (Fig. S7): dr stays > 0 at γ0 = 0.08, decays to 0 at 0.04 "
                  "(after n_c > 50) and 0.02.\n")
 
@@ -331,7 +306,7 @@ def figS_dr_vs_gamma0(ctx):
     br, src = brackets(ctx, phis)
     rows = [(f"{p:.3f}", g, dr[a, b]) for a, p in enumerate(phis) for b, g in enumerate(gs)]
     return fig, (f"N = {run.job.N}, n_c = {run.job.cycles}.\n\n"
-                 + _table(["phi", "gamma0", "mean dr(n_c) [d0]"], rows) + "\n"
+                 + table(["phi", "gamma0", "mean dr(n_c) [d0]"], rows) + "\n"
                  + _bracket_table(phis, br, src))
 
 
@@ -349,7 +324,7 @@ def figS_stress_strain(ctx):
     fig = PL.stress_strain(panels, (f"(a) $\\gamma_0$={ga:g}", f"(b) $\\gamma_0$={gp:g}"))
     return fig, (f"φ = {ctx.phi0}, one sample, the two recorded cycles (the paper shows "
                  "several n_c; only the last two are recorded here).\n\n"
-                 + _table(["gamma0", "sample", "max sigma", "min sigma", "G'' of sample"], rows))
+                 + table(["gamma0", "sample", "max sigma", "min sigma", "G'' of sample"], rows))
 
 
 def figS_trajectories_omega(ctx):
@@ -368,7 +343,7 @@ def figS_trajectories_omega(ctx):
             rows.append((r.job.omega, g, int(i), p, float(np.ptp(last, 0).max())))
     fig = PL.trajectories_grid(panels)
     return fig, ("Last-cycle r' = r̃ − R of the particle with the largest a⁽¹⁾.\n\n"
-                 + _table(["omega", "gamma0", "sample", "particle", "extent [d0]"], rows)
+                 + table(["omega", "gamma0", "sample", "particle", "extent [d0]"], rows)
                  + "\nPaper (Figs. S11, S12): loops at γ0 = 0.01 persist as ω decreases; at "
                  "γ0 = 1e-7 an ellipse at ω = 1e-3 becomes a line at ω = 1e-5.\n")
 
@@ -378,9 +353,9 @@ def figS_loss_full(ctx):
     gs, G, Ge, C, F = _grid(ctx, "sweep", "G_loss", phis)
     br, src = brackets(ctx, phis)
     fig = PL.loss_full(gs, G, Ge, F, phis, br)
-    rows = [(f"{p:.3f}", g, _pm(G[a, b], Ge[a, b]), F[a, b]) for a, p in enumerate(phis)
+    rows = [(f"{p:.3f}", g, pm(G[a, b], Ge[a, b]), F[a, b]) for a, p in enumerate(phis)
             for b, g in enumerate(gs)]
-    return fig, (_table(["phi", "gamma0", "G'' ± SE (all samples)", "fraction absorbing"], rows)
+    return fig, (table(["phi", "gamma0", "G'' ± SE (all samples)", "fraction absorbing"], rows)
                  + "\n" + _bracket_table(phis, br, src)
                  + "\nPaper (Fig. S13): no clear peak of G'' at yielding (overdamped).\n")
 
@@ -395,10 +370,10 @@ def figS_kelvin_voigt(ctx):
     sg, sh, rg, rh = _linear(ctx, G[:, 0], cycle=ncyc)
     fig = PL.kelvin_voigt(G[:, 0], G[:, 1], G[:, 2], H[:, 1], H[:, 2], lw, lg, lh, g0,
                           rest=(G[:, 0], rg, rh))
-    rows = [(w, _pm(G[j, 1], G[j, 2]), _pm(H[j, 1], H[j, 2]), sg[j], sh[j], rg[j], rh[j],
+    rows = [(w, pm(G[j, 1], G[j, 2]), pm(H[j, 1], H[j, 2]), sg[j], sh[j], rg[j], rh[j],
              abs(H[j, 1] / rh[j] - 1)) for j, w in enumerate(G[:, 0])]
     return fig, (f"φ = {ctx.phi0}, γ0 = {g0:g}, n_c = {ncyc}; linear response of the same "
-                 "packings (steady, and from rest over cycle n_c).\n\n" + _table(
+                 "packings (steady, and from rest over cycle n_c).\n\n" + table(
                      ["omega", "G' sim", "G'' sim", "G' linear", "G'' linear",
                       "G' from rest", "G'' from rest", "|G''/from-rest - 1|"], rows)
                  + "\nPaper (Fig. S14): G' ≈ const, G'' ∝ ω at γ0 = 1e-7.\n")
@@ -427,7 +402,7 @@ def figS_reconstruction(ctx):
             for n in range(a.shape[0])]
     return fig, (f"Particle of Fig. 1(a) (γ0 = {ga:g}); max deviation of the K = {a.shape[0]} "
                  f"reconstruction from the recorded loop: {err:.3g} d0.\n\n"
-                 + _table(["n", "|a_i(n)|", "|b_i(n)|"], rows))
+                 + table(["n", "|a_i(n)|", "|b_i(n)|"], rows))
 
 
 def figS_ncc(ctx):
@@ -436,11 +411,11 @@ def figS_ncc(ctx):
     st = []
     for g in gs:
         idx = run.idx(ctx.phi0, g, True)
-        st.append(_ms(run.data["N_cc"][idx]) if idx.size else (np.nan, np.nan, 0))
+        st.append(mean_se(run.data["N_cc"][idx]) if idx.size else (np.nan, np.nan, 0))
     st = np.asarray(st)
     fig = PL.ncc(gs, st[:, 0], st[:, 1])
     return fig, (f"φ = {ctx.phi0}, absorbing samples, N = {run.job.N}.\n\n"
-                 + _table(["gamma0", "N_cc mean", "SE", "samples"],
+                 + table(["gamma0", "N_cc mean", "SE", "samples"],
                           [(g, *s[:2], int(s[2])) for g, s in zip(gs, st)])
                  + "\nPaper (Fig. S16): N_cc ∝ γ0 (N = 1000).\n")
 
@@ -457,7 +432,7 @@ def figS_theory_components(ctx):
                                {names[k]: out[k] for k in list(out)[4:]})
     rows = [(g, *(out[k][j] for k in out)) for j, g in enumerate(gs)]
     return fig, (f"φ = {ctx.phi0}, absorbing samples.\n\n"
-                 + _table(["gamma0", *out], rows)
+                 + table(["gamma0", *out], rows)
                  + "\nPaper (Figs. S17, S18): affine terms nearly constant, the non-affine "
                  "terms carry the softening.\n")
 
@@ -473,7 +448,7 @@ def figS_harmonics(ctx):
             Hn[:, j] = run.data["G_loss_n"][idx, :3].mean(0)
     fig = PL.harmonics(gs, Gn, Hn)
     rows = [(g, *Gn[:, j], *Hn[:, j]) for j, g in enumerate(gs)]
-    return fig, (f"φ = {ctx.phi0}, absorbing samples.\n\n" + _table(
+    return fig, (f"φ = {ctx.phi0}, absorbing samples.\n\n" + table(
         ["gamma0", "G'_1", "G'_2", "G'_3", "G''_1", "G''_2", "G''_3"], rows)
         + "\nPaper (Figs. S19, S20): G'_n, G''_n for n ≥ 2 negligible in the absorbing state.\n")
 
@@ -487,33 +462,6 @@ def figS_underdamped(ctx):
     fig = PL.underdamped(gs, G, GT, H, HT, F, phis, ctx.phi_j)
     rows = [(f"{p:.3f}", g, G[a, b], GT[a, b], H[a, b], HT[a, b], F[a, b])
             for a, p in enumerate(phis) for b, g in enumerate(gs)]
-    return fig, (_table(["phi", "gamma0", "G'", "G'_T", "G''", "G''_T", "fraction absorbing"],
+    return fig, (table(["phi", "gamma0", "G'", "G'_T", "G''", "G''_T", "fraction absorbing"],
                         rows) + "\nPaper (Figs. S3, S4): same SAS and residual G'' as the "
                  "overdamped model.\n")
-
-
-# ------------------------------------------------------------------ report
-
-
-def write_report(path, recipe, ctx, result, sections):
-    import dataclasses
-
-    from jamshear.io import atomic_path
-
-    lines = [f"# jamshear reproduce — scale `{recipe.scale}`\n",
-             "Parameters (k = d0 = ζ = 1; overdamped Euler in fractional coordinates, "
-             "SPEC §2):\n", _table(["parameter", "value"],
-                                   [(k, str(v)) for k, v in dataclasses.asdict(recipe).items()]),
-             f"\nφ_J = {ctx.phi_j:.4f} ({ctx.phi_j_note}).\n", "## Runs\n",
-             _table(["run", "used for", "samples", "steps", "particle-steps",
-                     "estimated min", "wall s", "this call"],
-                    [(r["name"], ",".join(r["kinds"]), r["samples"], r["steps"],
-                      f"{r['particle_steps']:.3g}", r["cpu_seconds"] / 60, r["wall_seconds"],
-                      "ran" if r["new"] else "cached") for r in result["runs"]])]
-    if result["skipped"]:
-        lines += ["\nSkipped figures:\n"] + [f"- {k}: {v}" for k, v in result["skipped"].items()]
-    for name, text, sec in sections:
-        lines += [f"\n## {name}\n", f"![{name}]({name}.png)\n", text,
-                  f"\n(drawn in {sec:.1f} s)\n"]
-    with atomic_path(path) as tmp:
-        tmp.write_text("\n".join(lines))

@@ -1,0 +1,120 @@
+"""The driver of ``jamshear reproduce``: plan → run what is missing → draw → report.
+
+``reproduce(scale, out)`` plans the runs a recipe needs (:func:`recipes.plan`), prints
+their estimated cost, runs what is missing (each run is one batched run call mixing φ and
+γ0 per sample, cached as ``out/runs/<name>.h5`` and resumed from ``out/runs/<name>.ckpt``
+after an interruption), then draws every figure (:mod:`jamshear.reproduce.figures`,
+``out/<figure>.png``) and writes ``out/report.md`` (:mod:`jamshear.reproduce.report`).
+The scales are in :mod:`jamshear.reproduce.recipes` and docs/reproduce.md.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from jamshear.checks import ParameterError
+from jamshear.reproduce import figures as RF
+from jamshear.reproduce import report as RT
+from jamshear.reproduce.recipes import (CPU_COST, FIGURES, RECIPES, Recipe, Run, cached,
+                                        estimate, needed_jobs, packings_for, plan,
+                                        resolve_figures, run_job, runs_attr)
+
+
+def reproduce(scale: str = "tiny", out="reproduce", figures=None, *, yes: bool = True,
+              recipe: Recipe | None = None, log=print) -> dict:
+    """Run what is missing, draw the figures and write ``report.md``.
+
+    Returns ``{"figures": {name: path}, "skipped": {name: why}, "runs": [...],
+    "new_runs": int, "report": path, "estimate": ...}``; with ``yes=False`` only the
+    estimate is computed and printed (nothing runs) and ``figures`` is empty.
+    """
+    if recipe is None:
+        if scale not in RECIPES:
+            raise ParameterError(f"scale={scale!r} is not one of {sorted(RECIPES)}")
+        recipe = RECIPES[scale]
+    out = Path(out)
+    names = resolve_figures(figures)
+    jobs = plan(recipe)
+    todo = needed_jobs(jobs, names, recipe, out)
+    skipped = {}
+    for f in names:
+        missing = [k for k in FIGURES[f][0] if not any(k in j.kinds for j in jobs)]
+        if missing:
+            skipped[f] = f"needs {missing}, not available in this jamshear"
+    import jax
+
+    devices = jax.local_device_count()
+    est = {j.name: estimate(j, recipe, devices) for j in todo}
+    new = [j for j in todo if not cached(j, recipe, out)]
+    total = sum(est[j.name]["cpu_seconds"] for j in new)
+    log(f"scale {recipe.scale}: {len(todo)} runs ({len(todo) - len(new)} cached), "
+        f"{len(names)} figures")
+    for j in todo:
+        e = est[j.name]
+        log(f"  {j.name:40s} {e['samples']:4d} samples  {e['steps']:.3g} steps  "
+            f"{e['particle_steps']:.3g} particle-steps  ~{e['cpu_seconds'] / 60:.1f} min"
+            + ("  [cached]" if j not in new else ""))
+    log(f"estimated wall time of the new runs: ~{total / 60:.1f} min on {devices} "
+        f"device(s) at the CPU cost of CPU_COST {CPU_COST} (one core per device; "
+        "jamshear --cpu-devices N uses N cores); a GPU is much faster for large batches")
+    result = {"figures": {}, "skipped": skipped, "runs": [], "new_runs": 0,
+              "estimate": est, "report": None}
+    if not yes:
+        log("not running (pass --yes to start)")
+        return result
+    ctx, timings = _ensure(recipe, out, jobs, todo, new, log)
+    result["new_runs"] = len(timings)
+    sections = []
+    for f in names:
+        if f in skipped:
+            continue
+        t0 = time.time()
+        fig, text = getattr(RF, f)(ctx)
+        path = out / f"{f}.png"
+        fig.savefig(path, dpi=110)
+        import matplotlib.pyplot as plt
+
+        plt.close(fig)
+        result["figures"][f] = str(path)
+        sections.append((f, text, time.time() - t0))
+    result["runs"] = [{"name": j.name, "kinds": j.kinds, **est[j.name],
+                       "wall_seconds": float(runs_attr(out, j, "wall_seconds")),
+                       "new": j.name in timings} for j in todo]
+    result["report"] = str(out / "report.md")
+    RT.write_report(out / "report.md", recipe, ctx, result, sections)
+    log(f"wrote {len(result['figures'])} figures and {result['report']}")
+    return result
+
+
+def context(scale: str = "tiny", out="reproduce-tiny", figures=None, log=print):
+    """Run what the figures need (reusing the cache in ``out``) and return the
+    :class:`jamshear.reproduce.figures.Context` the figure functions take (notebooks)."""
+    recipe = RECIPES[scale]
+    out = Path(out)
+    jobs = plan(recipe)
+    todo = needed_jobs(jobs, resolve_figures(figures), recipe, out)
+    new = [j for j in todo if not cached(j, recipe, out)]
+    return _ensure(recipe, out, jobs, todo, new, log)[0]
+
+
+def _ensure(recipe, out, jobs, todo, new, log):
+    out.mkdir(parents=True, exist_ok=True)
+    timings = {}
+    by_n = {}
+    for j in todo:
+        by_n.setdefault(j.N, max(jj.samples for jj in jobs if jj.N == j.N))
+    pks = {N: packings_for(recipe, N, s, out, log) for N, s in by_n.items()}
+    for j in new:
+        log(f"running {j.name} ({', '.join(j.kinds)}) ...")
+        timings[j.name] = run_job(j, recipe, pks[j.N][0], by_n[j.N], out, log)
+        log(f"  done in {timings[j.name]:.0f} s")
+    runs = {}
+    for j in todo:
+        r = Run(out / "runs" / f"{j.name}.h5", j)
+        for k in j.kinds:
+            runs.setdefault(k, []).append(r)
+    phi_j = RF.phi_j_used(recipe, pks[recipe.N][1] if recipe.N in pks else None)
+    return RF.Context(recipe, runs, pks, phi_j), timings
+
+
