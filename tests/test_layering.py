@@ -101,3 +101,14 @@ def test_no_private_jax_api():
     bad = [str(p.relative_to(PACKAGE.parent)) for p in PACKAGE.rglob("*.py")
            if "jax._src" in p.read_text()]
     assert bad == []
+
+
+APPS = ("jamshear.cli", "jamshear.commands", "jamshear.reproduce", "jamshear.sweep",
+        "jamshear.distributed")
+
+
+def test_library_does_not_import_the_apps():
+    """The apps (command line, reproduce, sweeps) sit on top of the library."""
+    bad = {m: sorted(d for d in deps if d.startswith(APPS))
+           for m, deps in _graph().items() if not m.startswith(APPS)}
+    assert {m: d for m, d in bad.items() if d} == {}
