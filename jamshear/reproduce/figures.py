@@ -12,7 +12,7 @@ import numpy as np
 
 from jamshear import plot as PL
 from jamshear.reproduce.recipes import PUBLISHED_PHI_J
-from jamshear.reproduce.report import mean_se, pm, table
+from jamshear.reproduce.report import fraction_pm, mean_se, pm, sigmas, table
 
 PAPER_BRACKETS = {0.870: (0.04, 0.08), 0.860: (0.04, 0.05), 0.850: (0.02, 0.03),
                   0.845: (0.01, 0.02)}
@@ -22,7 +22,8 @@ def phi_j_used(recipe, phi_j_samples):
     if recipe.phi_j == "packing" and phi_j_samples is not None:
         pj = np.asarray(phi_j_samples, float)
         return float(pj.mean()), (f"per packing: mean of {pj.size} decompressed samples, "
-                                  f"{pj.mean():.4f} ± {pj.std(ddof=1) / np.sqrt(pj.size):.4f}"
+                                  f"{pj.mean():.4f} ± {pj.std(ddof=1) / np.sqrt(pj.size):.4f} (standard error; "
+                                  f"sample standard deviation {pj.std(ddof=1):.4f})"
                                   if pj.size > 1 else f"per packing: {pj.mean():.4f}")
     return PUBLISHED_PHI_J, f"published value {PUBLISHED_PHI_J}"
 
@@ -150,17 +151,29 @@ def fig1_trajectories(ctx):
 def fig2_storage(ctx):
     phis = list(ctx.recipe.phis)
     gs, G, Ge, C, F = _grid(ctx, "sweep", "G_storage", phis)
+    _, GA, GAe, CA, _ = _grid(ctx, "sweep", "G_storage", phis, True)
     _, GT, _, _, _ = _grid(ctx, "sweep", "G_T", phis, True, "theory")
     br, src = brackets(ctx, phis)
     fig = PL.fig2_storage(gs, G, Ge, GT, F, phis, ctx.phi_j, br)
-    rows = [(f"{p:.3f}", g, pm(G[a, b], Ge[a, b]), GT[a, b], F[a, b], int(C[a, b]))
+    run = ctx.run("sweep")
+    rows = [(f"{p:.3f}", g, _pm_n(G[a, b], Ge[a, b], C[a, b]), _pm_n(GA[a, b], GAe[a, b], CA[a, b]),
+             GT[a, b], fraction_pm(run.data["absorbing"][run.idx(p, g)]))
             for a, p in enumerate(phis) for b, g in enumerate(gs) if np.isfinite(F[a, b])]
     text = (f"φ_J = {ctx.phi_j:.4f} ({ctx.phi_j_note}).\n\n"
-            + table(["phi", "gamma0", "G' ± SE", "G'_T (absorbing)", "fraction absorbing",
-                      "samples"], rows) + "\n" + _bracket_table(phis, br, src)
+            "The figure draws G' over all samples (filled) and G'_T over the absorbing "
+            "samples only (open symbols): where some samples are plastic the two are not "
+            "the same set; the table gives G' over the absorbing samples too, which is what "
+            "G'_T is to be compared with.\n\n"
+            + table(["phi", "gamma0", "G' ± SE (all, n)", "G' ± SE (absorbing, n)",
+                     "G'_T (absorbing)", "fraction absorbing ± binomial SE (k/n)"], rows)
+            + "\n" + _bracket_table(phis, br, src)
             + "\nPaper (Fig. 2): G' decreases with γ0 already in the absorbing state (SAS), "
             "G'_T follows G', and G'/√(φ−φ_J) collapses against γ0/(φ−φ_J).\n")
     return fig, text
+
+
+def _pm_n(m, e, n):
+    return "no samples" if not n else f"{pm(m, e)}, {int(n)}"
 
 
 def _linear(ctx, omegas, cycle=None):
@@ -198,17 +211,26 @@ def fig3_loss(ctx):
         r = ctx.run("aqs")
         g = _nearest([g for _, g in r.job.groups], 0.01)
         m, e, n = mean_se(r.data["G_loss"][r.idx(ctx.phi0, g)])
-        aqs, aqs_txt = m, f"AQS (ω → 0), γ0 = {g:g}: G'' = {pm(m, e)} ({n} samples)"
+        aqs, aqs_txt = m, (f"AQS (ω → 0), γ0 = {g:g}, {ctx.recipe.aqs_steps} strain steps per "
+                           f"cycle: G'' = {pm(m, e)} ({n} samples), {sigmas(m, e):.1f} standard "
+                           "errors from zero. The AQS G'' depends on the number of strain steps "
+                           "per cycle (docs/aqs.md: 64 steps give ≈ 0, 128 give 0.0116 on the "
+                           "reference packing at γ0 = 0.01): it is not a converged ω → 0 limit "
+                           "until checked in the step count")
     fig = PL.fig3_loss(gs, Gpp, Ge, GT, phis, w[:, 0], w[:, 1], w[:, 2], lw, lin_gpp, aqs)
     rows = [(f"{p:.3f}", g, pm(Gpp[a, b], Ge[a, b]), GT[a, b], int(C[a, b]))
             for a, p in enumerate(phis) for b, g in enumerate(gs)]
     lin_at = np.interp(np.log(w[:, 0]), np.log(lw), lin_gpp)
-    rows_w = [(om, pm(m, e), int(n), fa, li, m / li) for (om, m, e, n, fa), li in zip(w, lin_at)]
+    rows_w = [(om, pm(m, e), int(n), fa, li, pm(m / li, e / li),
+               f"{sigmas(m / li - 1, e / li):.1f}") for (om, m, e, n, fa), li in zip(w, lin_at)]
     text = ("(a) absorbing samples only:\n\n" + table(
         ["phi", "gamma0", "G'' ± SE", "G''_T", "absorbing samples"], rows)
         + f"\n(b) φ = {ctx.phi0}, γ0 = 0.01 (nearest):\n\n" + table(
             ["omega", "G'' ± SE", "samples", "fraction absorbing", "linear response G''",
-             "ratio"], rows_w) + f"\n{aqs_txt}.\n\nPaper (Fig. 3): G'' roughly flat in γ0 and φ "
+             "ratio ± SE", "(ratio − 1)/SE"], rows_w)
+        + "\nThe ratio's error is the standard error of G'' over samples divided by the "
+        "(sample-mean) linear response; a ratio within ~2 SE of 1 is consistent with the "
+        "linear (Kelvin–Voigt) response.\n" + f"\n{aqs_txt}.\n\nPaper (Fig. 3): G'' roughly flat in γ0 and φ "
         "in the absorbing state, G''_T ≈ G''; G'' levels off to a non-zero value as ω → 0 "
         "while the linear response (Kelvin–Voigt) goes ∝ ω.\n")
     return fig, text
@@ -232,7 +254,7 @@ def fig5_fourier(ctx):
     mags, rows = {}, []
     K = ctx.run("sweep").data["fourier/a"].shape[1]
     for r in dict.fromkeys(pick):
-        g = _nearest([g for _, g in r.job.groups], 0.02)
+        g = _nearest([g for _, g in r.job.groups], 0.01)  # the paper's Fig. 5(a): γ0 = 0.01
         idx = r.idx(ctx.phi0, g, True)
         idx = idx if idx.size else r.idx(ctx.phi0, g)
         an = np.asarray(magnitudes(r.data["fourier/a"][idx]))
@@ -250,11 +272,23 @@ def fig5_fourier(ctx):
     a1, b1 = np.asarray(a1), np.asarray(b1)
     fig = PL.fig5_fourier(np.arange(1, K + 1), mags, gs, a1[:, 0], b1[:, 0], a1[:, 1], b1[:, 1])
     rows_b = [(g, a1[j, 0] / g, b1[j, 0] / g, int(a1[j, 2])) for j, g in enumerate(gs)]
-    text = ("(a) magnitudes a⁽ⁿ⁾, b⁽ⁿ⁾ at φ = 0.87, γ0 ≈ 0.02:\n\n" + table(
-        ["omega", "gamma0", "n", "a(n)", "b(n)", "samples"], rows)
+    ratio_txt = ""
+    if len(mags) == 2:
+        (l0, (a0, b0)), (l1, (a1_, b1_)) = mags.items()
+        w0, w1 = (float(x.split("=")[1].rstrip("$")) for x in (l0, l1))
+        ra, rb = a1_ / a0, b1_ / b0
+        ratio_txt = (f"\nRatio of the magnitudes at ω = {w1:g} to those at ω = {w0:g}, "
+                     "n = 1…K: a " + ", ".join(f"{x:.2g}" for x in ra) + "; b "
+                     + ", ".join(f"{x:.2g}" for x in rb) + ". The paper finds the "
+                     "Fourier components nearly independent of ω (its Fig. 5(a): ω = 1e-4 and "
+                     "1e-5); a ratio far from 1 says they are not at these ω (the sample sets "
+                     "may differ: see the samples column).\n")
+    text = ("(a) magnitudes a⁽ⁿ⁾, b⁽ⁿ⁾ at φ = 0.87, γ0 ≈ 0.01 (absorbing samples where any):\n\n" + table(
+        ["omega", "gamma0", "n", "a(n)", "b(n)", "samples"], rows) + ratio_txt
         + "\n(b) first harmonic over γ0 (absorbing samples where any):\n\n"
         + table(["gamma0", "a(1)/gamma0", "b(1)/gamma0", "samples"], rows_b)
-        + "\nPaper (Fig. 5): a⁽¹⁾ the largest, higher modes non-zero, little ω dependence; "
+        + "\nPaper (Fig. 5, φ = 0.87, γ0 = 0.01, ω = 1e-4 and 1e-5): a⁽¹⁾ the largest, higher "
+        "modes non-zero, little ω dependence; "
         "a⁽¹⁾/γ0 and b⁽¹⁾/γ0 nearly independent of γ0.\n")
     return fig, text
 
@@ -290,8 +324,17 @@ def figS_dr_vs_cycles(ctx):
     cyc = np.arange(1, run.job.cycles + 1)
     fig = PL.dr_vs_cycles(cyc, dr, [f"$\\gamma_0$={g:g}" for g in sel], run.attrs.get("d_c", 1e-4))
     rows = [(g, c + 1, d[c]) for g, d in zip(sel, dr) for c in range(run.job.cycles)]
-    return fig, (f"φ = {phi}, N = {run.job.N}, ensemble mean of dr(n) = min_m dr_m(n).\n\n"
-                 + table(["gamma0", "n", "dr [d0]"], rows)
+    d_c = run.attrs.get("d_c", 1e-4)
+    states = [(g, fraction_pm(run.data["absorbing"][run.idx(phi, g)]),
+               float(np.max(run.data["dr"][run.idx(phi, g), -1])),
+               float(np.median(run.data["dr"][run.idx(phi, g), -1])))
+              for g in sel]
+    return fig, (f"φ = {phi}, N = {run.job.N}, ensemble mean of dr(n) = min_m dr_m(n). A "
+                 "mean of dr can be set by one plastic sample: the per-sample states at "
+                 f"n_c (absorbing: dr(n_c) < d_c = {d_c:g}) come first.\n\n"
+                 + table(["gamma0", "fraction absorbing ± binomial SE (k/n)",
+                          "max dr(n_c) [d0]", "median dr(n_c) [d0]"], states) + "\n"
+                 + table(["gamma0", "n", "mean dr [d0]"], rows)
                  + "\nPaper (Fig. S7): dr stays > 0 at γ0 = 0.08, decays to 0 at 0.04 "
                  "(after n_c > 50) and 0.02.\n")
 
@@ -304,9 +347,15 @@ def figS_dr_vs_gamma0(ctx):
                     for g in gs] for p in phis])
     fig = PL.dr_vs_gamma0(gs, dr, phis, run.attrs.get("d_c", 1e-4))
     br, src = brackets(ctx, phis)
-    rows = [(f"{p:.3f}", g, dr[a, b]) for a, p in enumerate(phis) for b, g in enumerate(gs)]
-    return fig, (f"N = {run.job.N}, n_c = {run.job.cycles}.\n\n"
-                 + table(["phi", "gamma0", "mean dr(n_c) [d0]"], rows) + "\n"
+    rows = [(f"{p:.3f}", g, dr[a, b], fraction_pm(run.data["absorbing"][run.idx(p, g)]),
+             float(np.median(run.data["dr"][run.idx(p, g), -1])) if run.idx(p, g).size
+             else np.nan)
+            for a, p in enumerate(phis) for b, g in enumerate(gs)]
+    return fig, (f"N = {run.job.N}, n_c = {run.job.cycles}. A mean of dr can be set by one "
+                 "plastic sample, so the per-sample states are given with it.\n\n"
+                 + table(["phi", "gamma0", "mean dr(n_c) [d0]",
+                          "fraction absorbing ± binomial SE (k/n)", "median dr(n_c) [d0]"],
+                         rows) + "\n"
                  + _bracket_table(phis, br, src))
 
 
@@ -431,10 +480,26 @@ def figS_theory_components(ctx):
     fig = PL.theory_components(gs, {names[k]: out[k] for k in list(out)[:4]},
                                {names[k]: out[k] for k in list(out)[4:]})
     rows = [(g, *(out[k][j] for k in out)) for j, g in enumerate(gs)]
+    ok = np.flatnonzero(np.isfinite(out["G_T1"]))
+    measured = ""
+    if ok.size >= 2:
+        lo, hi = ok[0], ok[-1]
+        gt = sum(out[k] for k in ("G_T1", "G_T2", "G_T3", "G_T4"))
+        d = {k: out[k][hi] - out[k][lo] for k in ("G_T1", "G_T2", "G_T3", "G_T4")}
+        share = out["Gpp_T2"] / (out["Gpp_T1"] + out["Gpp_T2"])
+        measured = (f"\nHere, from γ0 = {gs[lo]:g} to {gs[hi]:g}: G'_T changes by "
+                    f"{gt[hi] - gt[lo]:.3g}, of which G'_T1 (affine) {d['G_T1']:.3g}, "
+                    f"G'_T2 {d['G_T2']:.3g}, G'_T3 {d['G_T3']:.3g}, G'_T4 (non-affine) "
+                    f"{d['G_T4']:.3g} (the paper: G'_T1 alone). Share of G''_T2 (the Ψ' "
+                    "term) in G''_T per γ0: " + ", ".join(f"{x:.3f}" for x in share[ok])
+                    + " (the supplement calls G''_T1, the Ψ term, dominant). The "
+                    "absorbing-sample set can change with γ0 (see Fig. 2's table).\n")
     return fig, (f"φ = {ctx.phi0}, absorbing samples.\n\n"
                  + table(["gamma0", *out], rows)
-                 + "\nPaper (Figs. S17, S18): affine terms nearly constant, the non-affine "
-                 "terms carry the softening.\n")
+                 + "\nPaper (Figs. S17, S18): G'_T1 and G'_T4 dominant; G'_T1 (an affine "
+                 "term) decreases with γ0 while the others are almost independent of it, so "
+                 "the paper attributes the softening to the affine G'_T1; G''_T1 dominant and "
+                 "nearly independent of γ0.\n" + measured)
 
 
 def figS_harmonics(ctx):
@@ -456,12 +521,20 @@ def figS_harmonics(ctx):
 def figS_underdamped(ctx):
     phis = list(ctx.recipe.underdamped_phis)
     gs, G, _, _, F = _grid(ctx, "underdamped", "G_storage", phis)
+    _, GA, _, _, _ = _grid(ctx, "underdamped", "G_storage", phis, True)
     _, GT, _, _, _ = _grid(ctx, "underdamped", "G_T", phis, True, "theory")
     _, H, _, _, _ = _grid(ctx, "underdamped", "G_loss", phis)
+    _, HA, _, _, _ = _grid(ctx, "underdamped", "G_loss", phis, True)
     _, HT, _, _, _ = _grid(ctx, "underdamped", "Gpp_T", phis, True, "theory")
     fig = PL.underdamped(gs, G, GT, H, HT, F, phis, ctx.phi_j)
-    rows = [(f"{p:.3f}", g, G[a, b], GT[a, b], H[a, b], HT[a, b], F[a, b])
+    run = ctx.run("underdamped")
+    rows = [(f"{p:.3f}", g, G[a, b], GA[a, b], GT[a, b], H[a, b], HA[a, b], HT[a, b],
+             fraction_pm(run.data["absorbing"][run.idx(p, g)]))
             for a, p in enumerate(phis) for b, g in enumerate(gs)]
-    return fig, (table(["phi", "gamma0", "G'", "G'_T", "G''", "G''_T", "fraction absorbing"],
-                        rows) + "\nPaper (Figs. S3, S4): same SAS and residual G'' as the "
+    return fig, ("G', G'' over all samples and over the absorbing ones; G'_T, G''_T are over "
+                 "the absorbing samples only (compare them with the absorbing columns; the "
+                 "figure draws the all-sample G', G'').\n\n"
+                 + table(["phi", "gamma0", "G' (all)", "G' (absorbing)", "G'_T", "G'' (all)",
+                          "G'' (absorbing)", "G''_T", "fraction absorbing ± binomial SE (k/n)"],
+                         rows) + "\nPaper (Figs. S3, S4): same SAS and residual G'' as the "
                  "overdamped model.\n")

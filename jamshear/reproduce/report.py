@@ -8,11 +8,35 @@ import numpy as np
 
 
 def mean_se(x):
+    """``(mean, standard error, n)`` of per-sample values: SE = sample standard deviation
+    (ddof = 1) / √n, the "±" of every report table; NaN for a single sample."""
     x = np.asarray(x, float)
     if x.size == 0:
         return np.nan, np.nan, 0
-    se = x.std(ddof=1) / np.sqrt(x.size) if x.size > 1 else 0.0
+    se = x.std(ddof=1) / np.sqrt(x.size) if x.size > 1 else np.nan
     return float(x.mean()), float(se), int(x.size)
+
+
+def binomial(flags):
+    """``(fraction, binomial standard error √(f(1−f)/n), k, n)`` of per-sample booleans
+    (e.g. absorbing). With k = 0 or n the estimate √(f(1−f)/n) is 0: read it with n."""
+    f = np.asarray(flags, bool).ravel()
+    n, k = int(f.size), int(f.sum())
+    if n == 0:
+        return np.nan, np.nan, 0, 0
+    p = k / n
+    return p, float(np.sqrt(p * (1 - p) / n)), k, n
+
+
+def fraction_pm(flags) -> str:
+    """Per-sample states as text: ``"0.75 ± 0.22 (3/4)"``."""
+    p, e, k, n = binomial(flags)
+    return "no samples" if n == 0 else f"{p:.2g} ± {e:.2g} ({k}/{n})"
+
+
+def sigmas(m, e) -> float:
+    """How many standard errors ``m`` is from zero (NaN without an error)."""
+    return float(abs(m) / e) if np.isfinite(e) and e > 0 else float("nan")
 
 
 def table(header, rows):
@@ -29,7 +53,10 @@ def fmt(x):
 
 
 def pm(m, e):
-    return "nan" if not np.isfinite(m) else f"{m:.4g} ± {e:.2g}"
+    """``"m ± SE"``; a single sample has no error: ``"m (1 sample)"``."""
+    if not np.isfinite(m):
+        return "nan"
+    return f"{m:.4g} ± {e:.2g}" if np.isfinite(e) else f"{m:.4g} (1 sample)"
 
 
 def write_report(path, recipe, ctx, result, sections):
@@ -41,7 +68,13 @@ def write_report(path, recipe, ctx, result, sections):
              "Parameters (k = d0 = ζ = 1; overdamped Euler in fractional coordinates, "
              "docs/model.md §2):\n", table(["parameter", "value"],
                                    [(k, str(v)) for k, v in dataclasses.asdict(recipe).items()]),
-             f"\nφ_J = {ctx.phi_j:.4f} ({ctx.phi_j_note}).\n", "## Runs\n",
+             f"\nφ_J = {ctx.phi_j:.4f} ({ctx.phi_j_note}).\n",
+             "How to read the numbers: every \"±\" is the standard error of the mean over "
+             "samples (sample standard deviation / √n, n given); a sample is absorbing when "
+             "dr(n_c) < d_c = 1e-4 d0, and the fraction of absorbing samples is given with its "
+             "binomial standard error √(f(1−f)/n) and k/n; theory values (G'_T, G''_T and "
+             "their components) are means over the absorbing samples only, so compare them "
+             "with the absorbing-only G', G''.\n", "## Runs\n",
              table(["run", "used for", "samples", "steps", "particle-steps",
                      "estimated min", "wall s", "this call"],
                     [(r["name"], ",".join(r["kinds"]), r["samples"], r["steps"],
