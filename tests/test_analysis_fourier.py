@@ -4,6 +4,7 @@ import jax
 import numpy as np
 
 from jamshear.analysis import fourier, moduli
+from tolerances import ROUNDOFF_REL
 
 
 def make(rng, S=2, N=7, K=4, M=64):
@@ -34,7 +35,7 @@ def test_from_sums_matches_coefficients():
     sums = (traj.sum(1), np.einsum("km,smnd->sknd", np.sin(n), traj),
             np.einsum("km,smnd->sknd", np.cos(n), traj))
     for x, y in zip(fourier.coefficients_from_sums(*sums, m), fourier.coefficients(traj, 3)):
-        np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-13)
+        np.testing.assert_allclose(x, y, rtol=ROUNDOFF_REL, atol=1e-13)
 
 
 def test_reconstruct_reproduces_and_truncates():

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from jamshear.analysis import moduli
+from tolerances import ROUNDOFF_REL
 
 ROUNDOFF = 1e-13
 
@@ -49,7 +50,7 @@ def test_from_sums_agrees_with_harmonics_batched():
     b = moduli.harmonics(sig, g0, K)
     for x, y in zip(a, b):
         assert x.shape == (3, 2, K)
-        np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(x, y, rtol=ROUNDOFF_REL, atol=1e-14)
 
 
 def test_stress_from_harmonics_round_trip_and_ratio():
@@ -81,5 +82,5 @@ def test_jit_and_vmap():
     f = jax.jit(moduli.harmonics, static_argnums=2)
     v = jax.vmap(lambda s, g: moduli.harmonics(s, g, 3))(sig, g0)
     loop = [moduli.harmonics(sig[i], g0[i], 3) for i in range(4)]
-    np.testing.assert_allclose(f(sig, g0, 3)[0], np.stack([l[0] for l in loop]), rtol=1e-12)
-    np.testing.assert_allclose(v[1], np.stack([l[1] for l in loop]), rtol=1e-12)
+    np.testing.assert_allclose(f(sig, g0, 3)[0], np.stack([l[0] for l in loop]), rtol=ROUNDOFF_REL)
+    np.testing.assert_allclose(v[1], np.stack([l[1] for l in loop]), rtol=ROUNDOFF_REL)

@@ -5,6 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jamshear.analysis import contacts, states
+from tolerances import ROUNDOFF_REL
 
 
 def strobe_base(rng, C=8, N=10):
@@ -88,6 +89,6 @@ def test_z_of_theta_reference_packing(reference_packing):
     s = jnp.asarray(p["positions"] / p["L"])
     pl = pairs.build(s, p["diameters"], p["L"], 0.0, 1.3, 2048)
     z = contacts.z_of_theta(jnp.stack([s, s]), pl, p["L"], jnp.array([0.0, 0.0]))
-    np.testing.assert_allclose(z, p["ref"]["static"]["z_without_rattlers"], rtol=1e-12)
+    np.testing.assert_allclose(z, p["ref"]["static"]["z_without_rattlers"], rtol=ROUNDOFF_REL)
     z_all = contacts.z_of_theta(s[None], pl, p["L"], jnp.zeros(1), remove_rattlers=False)
-    np.testing.assert_allclose(z_all, 2 * p["ref"]["static"]["n_contacts"] / 256, rtol=1e-12)
+    np.testing.assert_allclose(z_all, 2 * p["ref"]["static"]["n_contacts"] / 256, rtol=ROUNDOFF_REL)

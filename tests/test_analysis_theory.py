@@ -7,7 +7,7 @@ import pytest
 
 from jamshear import energy, pairs as pairs_mod
 from jamshear.analysis import moduli, theory
-from tolerances import AUTODIFF_REL
+from tolerances import AUTODIFF_REL, ROUNDOFF_REL
 
 # Brute force at γ0 = 1e-6: the first neglected terms are O(γ0²) relative (second-order
 # terms only feed harmonics 0 and 2), far below this; round-off is ~1e-10 of σ ~ γ0.
@@ -42,7 +42,7 @@ def test_affine_part_is_autodiff_born_modulus(packing):
     # Wider pair list (more non-contacting candidates) changes nothing
     wide = pairs_mod.build(s, d, L, 0.0, 1.5, 2048)
     t2 = theory.theory_moduli(R, a1, b1, d, L, 0.01, pairs=wide)
-    np.testing.assert_allclose(np.array(t2[:8]), np.array(t[:8]), rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(np.array(t2[:8]), np.array(t[:8]), rtol=ROUNDOFF_REL, atol=1e-15)
 
 
 def brute_force(R, a1, b1, L, g0, pl, m=64):
@@ -116,18 +116,18 @@ def test_jit_vmap_and_batch_equal_loop(packing):
     loop = [theory.theory_moduli(R, A1[i], B1[i], d, L, g0[i], pairs=pl) for i in range(S)]
     jitted = jax.jit(theory.theory_moduli)
     j0 = jitted(R, A1[0], B1[0], d, L, g0[0], 1.0, pl)
-    np.testing.assert_allclose(np.array(j0[:8]), np.array(loop[0][:8]), rtol=1e-12, atol=1e-16)
+    np.testing.assert_allclose(np.array(j0[:8]), np.array(loop[0][:8]), rtol=ROUNDOFF_REL, atol=1e-16)
     v = jax.vmap(lambda a, b, g: theory.theory_moduli(R, a, b, d, L, g, pairs=pl))(A1, B1, g0)
     Rb = jnp.broadcast_to(R, (S,) + R.shape)
     batched = theory.theory_moduli(Rb, A1, B1, jnp.broadcast_to(d, (S,) + d.shape),
                                    jnp.full(S, L), g0)  # batched automatic pair list
     traced = jax.jit(lambda a, b: theory.theory_moduli(R, a, b, d, L, g0[0]))(A1[0], B1[0])
     assert not bool(traced.overflow)
-    np.testing.assert_allclose(np.array(traced[:8]), np.array(loop[0][:8]), rtol=1e-12, atol=1e-16)
+    np.testing.assert_allclose(np.array(traced[:8]), np.array(loop[0][:8]), rtol=ROUNDOFF_REL, atol=1e-16)
     for q in range(8):
         want = np.array([float(t[q]) for t in loop])
-        np.testing.assert_allclose(v[q], want, rtol=1e-12, atol=1e-16)
-        np.testing.assert_allclose(batched[q], want, rtol=1e-12, atol=1e-16)
+        np.testing.assert_allclose(v[q], want, rtol=ROUNDOFF_REL, atol=1e-16)
+        np.testing.assert_allclose(batched[q], want, rtol=ROUNDOFF_REL, atol=1e-16)
 
 
 def test_pair_weights_split_sums_to_total(packing):
@@ -138,7 +138,7 @@ def test_pair_weights_split_sums_to_total(packing):
     t1 = theory.theory_moduli(R, a1, b1, d, L, 1e-4, pairs=pl, pair_weights=w)
     t2 = theory.theory_moduli(R, a1, b1, d, L, 1e-4, pairs=pl, pair_weights=1 - w)
     np.testing.assert_allclose(np.array(t1[:8]) + np.array(t2[:8]), np.array(t[:8]),
-                               rtol=1e-12, atol=1e-16)
+                               rtol=ROUNDOFF_REL, atol=1e-16)
 
 
 def test_reconstructed_moduli_linear_loop_matches_theory(packing):

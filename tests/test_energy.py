@@ -15,7 +15,8 @@ import pytest
 from jamshear import energy as E
 from jamshear import pairs as P
 from jamshear import space
-from tolerances import AUTODIFF_REL, FD_FORCE_ABS
+from tolerances import (AUTODIFF_REL, BATCHED_ABS, BATCHED_REL, EXACT_REL, FD_FORCE_ABS,
+                        FEW_OPS_REL, ROUNDOFF_ABS, ROUNDOFF_REL)
 
 R_LIST = 1.0 + 0.5  # largest diameter + skin
 
@@ -54,7 +55,7 @@ def test_energy_and_stress_match_brute_force(gamma):
     s, d, L, pl = overlapped(gamma=gamma, seed=1)
     u, sig = brute_force(s, d, L, gamma, k=2.5)
     assert u > 1.0
-    np.testing.assert_allclose(E.energy(s, pl, L, gamma, 2.5), u, rtol=1e-12)
+    np.testing.assert_allclose(E.energy(s, pl, L, gamma, 2.5), u, rtol=ROUNDOFF_REL)
     np.testing.assert_allclose(E.shear_stress(s, pl, L, gamma, 2.5), sig, rtol=1e-10)
 
 
@@ -72,7 +73,7 @@ def test_forces_against_finite_differences(gamma):
     f = E.forces(s, pl, L, gamma)
     assert float(jnp.max(jnp.abs(f))) > 0.1
     np.testing.assert_allclose(f, fd, rtol=0, atol=FD_FORCE_ABS)
-    np.testing.assert_allclose(jnp.sum(f, axis=0), 0.0, atol=1e-12)  # Newton's third law
+    np.testing.assert_allclose(jnp.sum(f, axis=0), 0.0, atol=ROUNDOFF_ABS)  # Newton's third law
 
 
 @pytest.mark.parametrize("gamma", [0.0, 0.12, -0.45])
@@ -99,7 +100,7 @@ def test_grad_wrt_fractional_is_true_gradient():
     g = jax.grad(E.energy)(s, pl, L, gamma)
     B = space.sheared_box(L, gamma)
     want = -E.forces(s, pl, L, gamma) @ B  # row-wise Bᵀ(−F)
-    np.testing.assert_allclose(g, want, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(g, want, rtol=ROUNDOFF_REL, atol=ROUNDOFF_ABS)
     h = 1e-7
     n = s.shape[0]
     eye = jnp.eye(2 * n).reshape(2 * n, n, 2) * h
@@ -117,8 +118,8 @@ def test_energy_invariant_under_translation():
         c = space.to_fractional(jnp.asarray(shift), L, gamma)
         s2 = jnp.mod(s + c, 1.0)  # wrapped: crosses x and y boundaries
         pl2 = P.build(s2, d, L, gamma, R_LIST, 1024)
-        np.testing.assert_allclose(E.energy(s2, pl2, L, gamma), u0, rtol=1e-12)
-        np.testing.assert_allclose(E.forces(s2, pl2, L, gamma), f0, atol=1e-12)
+        np.testing.assert_allclose(E.energy(s2, pl2, L, gamma), u0, rtol=ROUNDOFF_REL)
+        np.testing.assert_allclose(E.forces(s2, pl2, L, gamma), f0, atol=ROUNDOFF_ABS)
 
 
 @pytest.mark.parametrize("gamma", [0.0, 0.2])
@@ -149,11 +150,11 @@ def test_square_lattice_analytic():
     k, a, delta = 1.7, 1.0, 0.02
     s, d, L, pl = square_lattice(a=a, delta=delta)
     n = s.shape[0]
-    np.testing.assert_allclose(E.energy(s, pl, L, 0.0, k), n * k * delta**2, rtol=1e-12)
+    np.testing.assert_allclose(E.energy(s, pl, L, 0.0, k), n * k * delta**2, rtol=ROUNDOFF_REL)
     np.testing.assert_allclose(E.shear_stress(s, pl, L, 0.0, k), 0.0, atol=1e-15)
-    np.testing.assert_allclose(E.pressure(s, pl, L, 0.0, k), n * a * k * delta / L**2, rtol=1e-12)
+    np.testing.assert_allclose(E.pressure(s, pl, L, 0.0, k), n * a * k * delta / L**2, rtol=ROUNDOFF_REL)
     np.testing.assert_allclose(E.born_modulus(s, pl, L, 0.0, k), -n * k * delta * a / L**2,
-                               rtol=1e-12)
+                               rtol=ROUNDOFF_REL)
     np.testing.assert_allclose(E.forces(s, pl, L, 0.0, k), 0.0, atol=1e-14)
     contact = E.contact_mask(s, pl, L, 0.0)
     np.testing.assert_array_equal(E.contacts_per_particle(contact, pl, n), 4)
@@ -172,7 +173,7 @@ def test_rattler_removed_iteratively():
     assert np.flatnonzero(np.asarray(ratt)).tolist() == [7]
     z, nr, nc = E.contact_number(contact, pl, n)
     assert int(nr) == 1 and int(nc) == 2 * n - 4
-    np.testing.assert_allclose(z, 2 * (2 * n - 4) / (n - 1), rtol=1e-15)
+    np.testing.assert_allclose(z, 2 * (2 * n - 4) / (n - 1), rtol=EXACT_REL)
     # shrinking 1, 2 and 6 leaves 7 with two contacts; removing it leaves 8 (which had
     # three) with two: the rattler search must iterate. Compare with a plain set algorithm.
     d = d.at[jnp.array([1, 2, 6])].set(0.5)
@@ -213,8 +214,8 @@ def test_batched_equals_per_sample():
         vm = jax.vmap(fn, in_axes=(0, 0, 0, 0, None))(s, pl, L, gam, 1.3)
         for b in range(3):
             one = fn(s[b], pls[b], L[b], gam[b], 1.3)
-            np.testing.assert_allclose(batched[b], one, rtol=1e-13, atol=1e-14, err_msg=name)
-        np.testing.assert_allclose(batched, vm, rtol=1e-13, atol=1e-14, err_msg=name)
+            np.testing.assert_allclose(batched[b], one, rtol=BATCHED_REL, atol=BATCHED_ABS, err_msg=name)
+        np.testing.assert_allclose(batched, vm, rtol=BATCHED_REL, atol=BATCHED_ABS, err_msg=name)
     contact = E.contact_mask(s, pl, L, gam)
     zb = E.contact_number(contact, pl, n)
     for b in range(3):
@@ -225,15 +226,15 @@ def test_batched_equals_per_sample():
     s4 = jnp.stack([s[:2], s[1:]])
     pl4 = jax.tree.map(lambda a: jnp.stack([a[:2], a[1:]]), pl)
     e4 = E.energy(s4, pl4, jnp.stack([L[:2], L[1:]]), jnp.stack([gam[:2], gam[1:]]))
-    np.testing.assert_allclose(e4[1, 1], E.energy(s[2], pls[2], L[2], gam[2]), rtol=1e-13)
+    np.testing.assert_allclose(e4[1, 1], E.energy(s[2], pls[2], L[2], gam[2]), rtol=BATCHED_REL)
 
 
 def test_jit_and_grad_compose():
     s, d, L, pl = overlapped(seed=12)
     f = jax.jit(E.forces)
-    np.testing.assert_allclose(f(s, pl, L, 0.1), E.forces(s, pl, L, 0.1), rtol=1e-14)
+    np.testing.assert_allclose(f(s, pl, L, 0.1), E.forces(s, pl, L, 0.1), rtol=FEW_OPS_REL)
     dk = jax.grad(E.energy, argnums=4)(s, pl, L, 0.1, 2.0)
-    np.testing.assert_allclose(dk, E.energy(s, pl, L, 0.1, 1.0), rtol=1e-12)  # U ∝ k
+    np.testing.assert_allclose(dk, E.energy(s, pl, L, 0.1, 1.0), rtol=ROUNDOFF_REL)  # U ∝ k
 
 
 def test_fractional_velocity_inverts_box():
@@ -241,4 +242,4 @@ def test_fractional_velocity_inverts_box():
     f = jnp.asarray(rng.normal(size=(10, 2)))
     L, g, zeta = 7.0, 0.33, 2.0
     v = E.fractional_velocity(f, L, g, zeta)
-    np.testing.assert_allclose(space.to_real(v, L, g), f / zeta, rtol=1e-13)
+    np.testing.assert_allclose(space.to_real(v, L, g), f / zeta, rtol=BATCHED_REL)

@@ -9,6 +9,7 @@ import pytest
 from jamshear import pairs as P
 from jamshear.dynamics import kernels as K
 from jamshear.dynamics import overdamped as OD
+from tolerances import ROUNDOFF_REL
 
 # Only the order of the per-particle force sums differs from the plain path: round-off
 # of a sum of ~10 terms, relative to the largest force.
@@ -135,7 +136,7 @@ def test_stepper_with_kernel_matches_plain_stepper(monkeypatch):
     assert calls  # the stepper did go through the plain path
     assert int(rebuilt0) >= 1 and int(rebuilt1) == int(rebuilt0)
     assert float(jnp.max(jnp.abs(s1.s - s0.s))) <= 1e-12
-    np.testing.assert_allclose(np.asarray(sig1), np.asarray(sig0), rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(sig1), np.asarray(sig0), rtol=ROUNDOFF_REL)
     assert float(jnp.max(jnp.abs(s1.s - s))) > 1e-6  # the particles did move
 
 
@@ -184,7 +185,7 @@ def test_per_pair_stress_of_the_kernel():
     scale = np.max(np.abs(want))
     assert scale > 0 and np.max(np.abs(got - want)) <= 1e-13 * scale
     assert np.all(got[~np.asarray(contact)] == 0)
-    np.testing.assert_allclose(got.sum(-1), np.asarray(sigma), rtol=1e-12)
+    np.testing.assert_allclose(got.sum(-1), np.asarray(sigma), rtol=ROUNDOFF_REL)
     F_plain, _, _ = OD.pair_pass(s, pl, L, g, k)
     np.testing.assert_allclose(np.asarray(F.real), np.asarray(F_plain[..., 0]), atol=1e-13)
 

@@ -13,6 +13,7 @@ from jamshear.analysis import linear as LR
 from jamshear.cli import main
 from jamshear.io import Packings, read_packings, write_packings
 from jamshear.space import to_real
+from tolerances import ROUNDOFF_ABS, ROUNDOFF_REL
 
 # The reference is another float64 dense-Hessian code: the same formulae, so agreement is
 # round-off (~1e-13 measured); the brief asks ≤ 1e-8 for G_aff and ≤ 1e-6 for the rest.
@@ -44,7 +45,7 @@ def test_static_against_reference(lr, reference_packing):
     assert lr.n_contacts == ref["n_contacts"]
     assert lr.n_extra_zero_modes == 0
     assert lr.modes.eigenvalues.size == 2 * (256 - lr.n_rattlers) - 2
-    assert lr.translation_residual < 1e-12
+    assert lr.translation_residual < ROUNDOFF_ABS
 
 
 @pytest.mark.parametrize("key,suffix", [("linear_response_steady", ""),
@@ -78,7 +79,7 @@ def test_hessian_and_xi_match_finite_differences_of_forces(reference_packing):
     # Ξ: affine shear at fixed fractional positions s
     fd_X = -(E.forces(s, pl, L, gamma + h) - E.forces(s, pl, L, gamma - h)) / (2 * h)
     assert np.max(np.abs(Xi - fd_X.reshape(-1))) < FD_ABS
-    assert rel(d2g / L**2, E.born_modulus(s, pl, L, gamma)) < 1e-12
+    assert rel(d2g / L**2, E.born_modulus(s, pl, L, gamma)) < ROUNDOFF_REL
 
 
 def test_eigen_sums_equal_direct_solves(lr, reference_packing):
@@ -124,7 +125,7 @@ def test_from_rest_approaches_steady_state(lr):
     steady = LR.complex_modulus(lr.modes, w)
     late = LR.complex_modulus_from_rest(lr.modes, w, cycle=200)
     early = LR.complex_modulus_from_rest(lr.modes, w, cycle=1)
-    assert rel(late[0], steady[0]) < 1e-12 and rel(late[1], steady[1]) < 1e-12
+    assert rel(late[0], steady[0]) < ROUNDOFF_REL and rel(late[1], steady[1]) < ROUNDOFF_REL
     assert rel(early[0], steady[0]) > 1e-4  # the start-up transient is visible
 
 

@@ -6,6 +6,7 @@ import pytest
 
 from jamshear import packing
 from jamshear.checks import ParameterError
+from tolerances import EXACT_REL, FEW_OPS_REL
 
 N, PHI = 64, 0.87
 
@@ -47,10 +48,10 @@ def test_packing_is_in_mechanical_equilibrium(prepared):
 def test_composition_and_exact_phi(prepared):
     pk, _, _ = prepared
     d = pk.diameters
-    assert np.all(d[:, : N // 2] == 1.0) and np.allclose(d[:, N // 2:], 1 / 1.4, rtol=1e-15)
+    assert np.all(d[:, : N // 2] == 1.0) and np.allclose(d[:, N // 2:], 1 / 1.4, rtol=EXACT_REL)
     phi = np.sum(np.pi * d**2 / 4, axis=1) / pk.box_size**2
-    np.testing.assert_allclose(phi, PHI, rtol=1e-14)
-    np.testing.assert_allclose(pk.phi, PHI, rtol=1e-14)
+    np.testing.assert_allclose(phi, PHI, rtol=FEW_OPS_REL)
+    np.testing.assert_allclose(pk.phi, PHI, rtol=FEW_OPS_REL)
 
 
 def test_contact_statistics_are_sane(prepared):
@@ -89,8 +90,8 @@ def test_helpers():
     d = packing.bidisperse_diameters(6)
     np.testing.assert_allclose(d, [1, 1, 1, 1 / 1.4, 1 / 1.4, 1 / 1.4])
     L = packing.box_side(d, 0.5)
-    np.testing.assert_allclose(packing.packing_fraction(d, L), 0.5, rtol=1e-15)
-    np.testing.assert_allclose(L**2, np.pi / 4 * (3 + 3 / 1.96) / 0.5, rtol=1e-15)
+    np.testing.assert_allclose(packing.packing_fraction(d, L), 0.5, rtol=EXACT_REL)
+    np.testing.assert_allclose(L**2, np.pi / 4 * (3 + 3 / 1.96) / 0.5, rtol=EXACT_REL)
 
 
 @pytest.mark.parametrize("kw, name", [

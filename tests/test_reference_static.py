@@ -13,7 +13,7 @@ import pytest
 from jamshear import energy as E
 from jamshear import pairs as P
 from jamshear.packing import packing_fraction, packing_stats
-from tolerances import REFERENCE_STATIC_REL
+from tolerances import EXACT_REL, REFERENCE_STATIC_REL
 
 
 @pytest.fixture(scope="module")
@@ -29,7 +29,7 @@ def system(reference_packing):
 
 def test_box_and_equilibrium(system, reference_packing):
     s, d, L, pl, ref = system
-    np.testing.assert_allclose(L, ref["L"], rtol=1e-15)
+    np.testing.assert_allclose(L, ref["L"], rtol=EXACT_REL)
     np.testing.assert_allclose(packing_fraction(np.asarray(d), L), 0.87, rtol=1e-6)
     assert float(jnp.max(jnp.abs(E.forces(s, pl, L, 0.0)))) < 1e-12
 
@@ -50,7 +50,7 @@ def test_contacts_and_rattlers(system):
     z, n_r, n_c = E.contact_number(contact, pl, n)
     assert int(n_c) == ref["n_contacts"]
     assert int(n_r) == ref["n_rattlers_z_lt_3"]
-    np.testing.assert_allclose(z, ref["z_without_rattlers"], rtol=1e-15)
+    np.testing.assert_allclose(z, ref["z_without_rattlers"], rtol=EXACT_REL)
 
 
 def test_affine_modulus(system):
@@ -66,4 +66,4 @@ def test_packing_stats_agree(reference_packing):
     np.testing.assert_allclose(st.sigma[0], ref["sigma_at_gamma0"], rtol=REFERENCE_STATIC_REL)
     assert int(st.n_contacts[0]) == ref["n_contacts"]
     assert int(st.n_rattlers[0]) == ref["n_rattlers_z_lt_3"]
-    np.testing.assert_allclose(st.z[0], ref["z_without_rattlers"], rtol=1e-15)
+    np.testing.assert_allclose(st.z[0], ref["z_without_rattlers"], rtol=EXACT_REL)

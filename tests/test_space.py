@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from jax_md import space as jmd_space
 
 from jamshear import space
+from tolerances import EXACT_REL, POSITION_ABS, ROUNDOFF_ABS
 
 ROUNDOFF = 1e-12  # relative, coordinate transforms of O(1)-O(L) numbers in float64
 
@@ -79,8 +80,8 @@ def test_minimum_image_matches_jax_md_for_contact_range_pairs():
         s_i = np.mod(s_i, 1.0) + rng.integers(-2, 3, s_i.shape)
         ours = np.asarray(space.minimum_image(jnp.asarray(s_i - s_j), L, gamma))
         theirs = np.asarray(jax.vmap(disp)(jnp.asarray(s_i), jnp.asarray(s_j)))
-        np.testing.assert_allclose(ours, dr, atol=1e-11)
-        np.testing.assert_allclose(ours, theirs, atol=1e-11)
+        np.testing.assert_allclose(ours, dr, atol=POSITION_ABS)
+        np.testing.assert_allclose(ours, theirs, atol=POSITION_ABS)
 
 
 def test_minimum_image_broadcasts_over_samples():
@@ -107,7 +108,7 @@ def test_sheared_box_and_transforms():
     np.testing.assert_allclose(space.to_fractional(r, L, g), s, rtol=0, atol=ROUNDOFF * 10)
     # non-affine position r̃ = r − γ y e_x = L s (Eq. 7)
     rt = np.asarray(space.to_nonaffine(jnp.asarray(s), L))
-    np.testing.assert_allclose(rt, r - g * r[:, 1:2] * np.array([1.0, 0.0]), atol=1e-12)
+    np.testing.assert_allclose(rt, r - g * r[:, 1:2] * np.array([1.0, 0.0]), atol=ROUNDOFF_ABS)
     w = np.asarray(space.wrap_real(jnp.asarray(r), L))
     assert np.all((w >= 0) & (w < L))
     assert np.all(np.abs((w - r) / L - np.round((w - r) / L)) < 1e-12)
@@ -133,12 +134,12 @@ def test_remap_keeps_particles_and_images(gamma):
     s2, g2 = space.remap(s, jnp.asarray(gamma))
     assert -0.5 <= float(g2) <= 0.5
     np.testing.assert_allclose(float(g2), gamma - round(gamma), atol=1e-15)
-    np.testing.assert_allclose(space.to_real(s2, L, g2), space.to_real(s, L, gamma), atol=1e-12)
+    np.testing.assert_allclose(space.to_real(s2, L, g2), space.to_real(s, L, gamma), atol=ROUNDOFF_ABS)
     ds = s2[:, None] - s2[None]
     got = np.asarray(space.minimum_image(ds, L, g2)).reshape(-1, 2)
     want, gap = nearest_image(np.asarray(ds).reshape(-1, 2), L, float(g2))
     ok = (np.linalg.norm(want, axis=-1) < 0.5 * L * (1 - 1e-9)) & (gap > 1e-9 * L)
-    np.testing.assert_allclose(got[ok], want[ok], atol=1e-11)
+    np.testing.assert_allclose(got[ok], want[ok], atol=POSITION_ABS)
 
 
 def test_remap_batched():
@@ -163,7 +164,7 @@ def test_jax_md_space_displacement_with_box_per_call():
     sp = space.jax_md_space(L)
     a, b = jnp.array([0.05, 0.02]), jnp.array([0.95, 0.97])
     dr = sp.displacement(a, b, box=space.sheared_box(L, 0.3))
-    np.testing.assert_allclose(dr, space.minimum_image(a - b, L, 0.3), atol=1e-12)
+    np.testing.assert_allclose(dr, space.minimum_image(a - b, L, 0.3), atol=ROUNDOFF_ABS)
 
 
 # ------------------------------------------------------------------ property-based
@@ -179,9 +180,9 @@ def test_property_transform_round_trip(s, L, g):
     s = jnp.asarray(np.array(s, np.float64))
     r = space.to_real(s, L, g)
     np.testing.assert_allclose(space.to_fractional(r, L, g), s, rtol=0, atol=1e-13)
-    np.testing.assert_allclose(r[:, 1], L * s[:, 1], rtol=1e-15)
+    np.testing.assert_allclose(r[:, 1], L * s[:, 1], rtol=EXACT_REL)
     np.testing.assert_allclose(space.to_nonaffine(s, L)[:, 0], r[:, 0] - g * r[:, 1],
-                               rtol=0, atol=1e-12 * L)
+                               rtol=0, atol=ROUNDOFF_ABS * L)
 
 
 @settings(max_examples=60, deadline=None)
@@ -193,8 +194,8 @@ def test_property_minimum_image(ds, L, g):
     assert is_lattice_vector(got, ds, L, g, tol=1e-8)
     want, gap = nearest_image(ds, L, g)
     ok = (np.linalg.norm(want, axis=-1) < 0.5 * L * (1 - 1e-9)) & (gap > 1e-9 * L)
-    np.testing.assert_allclose(got[ok], want[ok], rtol=0, atol=1e-11 * L)
+    np.testing.assert_allclose(got[ok], want[ok], rtol=0, atol=POSITION_ABS * L)
     # minimum image depends only on the lattice: shifting by whole periods changes nothing
     shifted = np.asarray(space.minimum_image(jnp.asarray(ds + np.array([2.0, -1.0])), L, g))
     inside = np.all(np.abs(got) < 0.5 * L * (1 - 1e-9), axis=-1)  # no rounding tie
-    np.testing.assert_allclose(shifted[inside], got[inside], rtol=0, atol=1e-11 * L)
+    np.testing.assert_allclose(shifted[inside], got[inside], rtol=0, atol=POSITION_ABS * L)

@@ -21,6 +21,7 @@ from jamshear.dynamics import underdamped as U
 from jamshear.dynamics.overdamped import ListParams, System
 from jamshear.io import Packings
 from jamshear.protocol import oscillation
+from tolerances import POSITION_ABS, ROUNDOFF_ABS
 
 # |e(Δt) − e| ≤ C_E (2ηΔt/m) e: the dashpot force jumps by η v⁽ⁿ⁾ when the contact opens,
 # so the last in-contact step mis-times an impulse ≤ η v_out Δt on the reduced mass m/2.
@@ -159,7 +160,7 @@ def test_leapfrog_time_reversible(packing32):
     flip = lambda c: c._replace(p=-(c.p + dt * E.forces(c.s, c.pairs, system.L, 0.0)))  # noqa: E731
     back = run_n(flip(fwd))
     assert float(jnp.max(jnp.abs(back.s - s0))) * pk.box_size[0] < 1e-10
-    np.testing.assert_allclose(np.asarray(flip(back).p), np.asarray(p0), atol=1e-11)
+    np.testing.assert_allclose(np.asarray(flip(back).p), np.asarray(p0), atol=POSITION_ABS)
 
 
 def test_energy_conserved_to_second_order(packing32):
@@ -206,8 +207,8 @@ def test_dilute_sllod_is_affine_at_rest():
     gamma = gdot * 40 * dt
     r = np.asarray(s_n) * L
     x_aff = np.asarray(s)[:, 0] * L + gamma * np.asarray(s)[:, 1] * L
-    np.testing.assert_allclose(r[:, 0] + gamma * r[:, 1], x_aff, atol=1e-12)
-    np.testing.assert_allclose(r[:, 1], np.asarray(s)[:, 1] * L, atol=1e-12)
+    np.testing.assert_allclose(r[:, 0] + gamma * r[:, 1], x_aff, atol=ROUNDOFF_ABS)
+    np.testing.assert_allclose(r[:, 1], np.asarray(s)[:, 1] * L, atol=ROUNDOFF_ABS)
 
 
 def test_dilute_sllod_free_flight_is_straight_in_lab_frame():
@@ -228,8 +229,8 @@ def test_dilute_sllod_free_flight_is_straight_in_lab_frame():
     x = L * (s_n[:, 0] + gamma * s_n[:, 1])
     y = L * s_n[:, 1]
     t = 60 * dt
-    np.testing.assert_allclose(np.asarray(x), np.asarray(r0[:, 0] + V[:, 0] * t), atol=1e-11)
-    np.testing.assert_allclose(np.asarray(y), np.asarray(r0[:, 1] + V[:, 1] * t), atol=1e-11)
+    np.testing.assert_allclose(np.asarray(x), np.asarray(r0[:, 0] + V[:, 0] * t), atol=POSITION_ABS)
+    np.testing.assert_allclose(np.asarray(y), np.asarray(r0[:, 1] + V[:, 1] * t), atol=POSITION_ABS)
 
 
 def test_damping_across_lees_edwards_boundary():
