@@ -40,8 +40,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jamshear import cells
+
 
 Array = jnp.ndarray
+
+DENSE_MAX_N = 1024  # "auto" search: dense up to here, cells above (measured, module docstring)
 
 
 class PairList(NamedTuple):
@@ -118,17 +122,31 @@ def _row_major_nonzero(cand, capacity: int):
     return jax.lax.cond(jnp.max(per_row) > width, generic, rows, None)
 
 
-def _build_one(s, diameters, L, gamma, r_list, capacity, skin=None):
-    cand = _candidates_one(s, L, gamma, r_list, diameters, skin)
-    count = jnp.sum(cand, dtype=jnp.int32)
-    i, j = _row_major_nonzero(cand, capacity)
+def _build_one(s, diameters, L, gamma, r_list, capacity, skin=None, method="dense"):
+    if method == "cells":
+        i, j, count = cells.search(s, diameters, L, gamma, r_list, capacity, skin)
+    else:
+        cand = _candidates_one(s, L, gamma, r_list, diameters, skin)
+        count = jnp.sum(cand, dtype=jnp.int32)
+        i, j = _row_major_nonzero(cand, capacity)
     mask = jnp.arange(capacity) < count
     dij = 0.5 * (diameters[i] + diameters[j])
     return i, j, mask, dij, count
 
 
+def resolve_method(method: str, n: int) -> str:
+    """``"dense"`` or ``"cells"`` for ``method`` in ``{"auto", "dense", "cells"}``:
+    ``"auto"`` takes the dense search up to ``DENSE_MAX_N`` particles (module
+    docstring)."""
+    if method == "auto":
+        return "dense" if n <= DENSE_MAX_N else "cells"
+    if method not in ("dense", "cells"):
+        raise ValueError(f"method={method!r}: expected 'auto', 'dense' or 'cells'")
+    return method
+
+
 def build(s, diameters, L, gamma, r_list: float, capacity: int,
-          skin: float | None = None) -> PairList:
+          skin: float | None = None, method: str = "auto") -> PairList:
     """Build the half pair list of ``s`` in the box ``B(γ)`` (jitted; see :func:`build_fn`).
 
     Args:
@@ -139,23 +157,26 @@ def build(s, diameters, L, gamma, r_list: float, capacity: int,
       capacity: pairs per sample (static).
       skin: if given (static), list each pair within ``min(r_list, d_ij + skin)``
         instead of within ``r_list`` (module docstring).
+      method: ``"auto"`` (dense up to ``DENSE_MAX_N`` particles, cells above),
+        ``"dense"`` or ``"cells"`` (static); every method gives the same list.
     """
     return _build_jit(s, diameters, L, gamma, float(r_list), int(capacity),
-                      None if skin is None else float(skin))
+                      None if skin is None else float(skin), str(method))
 
 
 def build_fn(s, diameters, L, gamma, r_list: float, capacity: int,
-             skin: float | None = None) -> PairList:
+             skin: float | None = None, method: str = "auto") -> PairList:
     """Traceable form of :func:`build` (use inside jitted code)."""
     s = jnp.asarray(s)
     batch = s.shape[:-2]
     n = s.shape[-2]
+    method = resolve_method(method, n)
     L = jnp.broadcast_to(jnp.asarray(L, s.dtype), batch)
     gamma = jnp.broadcast_to(jnp.asarray(gamma, s.dtype), batch)
     diameters = jnp.broadcast_to(diameters, batch + (n,))
 
     def one(args):
-        return _build_one(*args, r_list, capacity, skin)
+        return _build_one(*args, r_list, capacity, skin, method)
 
     if batch:
         flat = (
@@ -173,9 +194,10 @@ def build_fn(s, diameters, L, gamma, r_list: float, capacity: int,
 
 
 def count_candidates(s, L, gamma, r_list: float, diameters=None,
-                     skin: float | None = None) -> np.ndarray:
+                     skin: float | None = None, method: str = "auto") -> np.ndarray:
     """Number of pairs :func:`build` would list, per sample (host helper for sizing);
-    ``diameters (..., N)`` are needed with ``skin``."""
+    ``diameters (..., N)`` are needed with ``skin``. O(N) memory above ``DENSE_MAX_N``
+    (``method`` as in :func:`build`)."""
     s = jnp.asarray(s)
     batch = s.shape[:-2]
     n = s.shape[-2]
@@ -186,18 +208,21 @@ def count_candidates(s, L, gamma, r_list: float, diameters=None,
     d = jnp.broadcast_to(jnp.asarray(1.0 if diameters is None else diameters, s.dtype),
                          batch + (n,))
     skin = None if skin is None else float(skin)
-    f = lambda a, b, c, e: _count_one(a, b, c, e, float(r_list), skin)  # noqa: E731
+    method = resolve_method(method, n)
+    f = lambda a, b, c, e: _count_one(a, b, c, e, float(r_list), skin, method)  # noqa: E731
     if not batch:
         return np.asarray(f(s, L, gamma, d))
     flat = zip(s.reshape((-1, n, 2)), L.reshape(-1), gamma.reshape(-1), d.reshape((-1, n)))
     return np.array([int(f(*a)) for a in flat]).reshape(batch)
 
 
-_build_jit = jax.jit(build_fn, static_argnums=(4, 5, 6))
+_build_jit = jax.jit(build_fn, static_argnums=(4, 5, 6, 7))
 
 
-@partial(jax.jit, static_argnums=(4, 5))
-def _count_one(s, L, gamma, diameters, r_list, skin):
+@partial(jax.jit, static_argnums=(4, 5, 6))
+def _count_one(s, L, gamma, diameters, r_list, skin, method):
+    if method == "cells":
+        return cells.search(s, diameters, L, gamma, r_list, 0, skin)[2]
     return jnp.sum(_candidates_one(s, L, gamma, r_list, diameters, skin))
 
 
