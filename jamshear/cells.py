@@ -32,8 +32,9 @@ The only capacity is the list's own, ``P``; ``count`` is exact and ``overflow =
 count > P`` as in the dense build (when it overflows, *which* pairs are kept differs from
 the dense build's first-``P`` rows; the list is then discarded by every caller).
 
-Work: ``9 N k_max`` candidate tests (``k_max`` ≈ 8–12 at φ = 0.87 for
-``r_list = 1.7``) plus a sort of the ``P`` slots. Why not jax-md's
+Work: ``5 N k_max`` candidate tests on grids of at least 3 × 3 cells (``k_max`` the
+largest cell occupancy, ~10 at φ = 0.87), an argsort by cell and a sort of the ``P``
+slots. Why not jax-md's
 ``partition.neighbor_list``: its fractional cell size (``_fractional_cell_size``) is right
 for an upper-triangular box, but its grid is fixed at allocation on the host and a larger
 strain raises ``CELL_SIZE_TOO_SMALL`` instead of coarsening; its cell capacity is a

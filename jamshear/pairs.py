@@ -24,11 +24,19 @@ changed by at most ``2 (1 + |γ|) u + |Δγ| (d_ij + 2u)``. A build that finds m
 flag instead of dropping pairs silently; the runner then re-allocates and redoes the
 chunk.
 
-The build is a dense O(N²) search per sample (``lax.map`` over samples to bound memory)
-with a row-wise compaction (:func:`_row_major_nonzero`): rebuilds are rare under
-oscillatory shear (the absorbing state barely moves; a plastic sample at γ0 = 0.1 needs
-~10 per cycle of 12 566 steps), and one build costs ~5 ms at N = 1000 on one CPU core
-(``benchmarks/bench_rebuild.py``); the time loop rebuilds only the samples that need it.
+Two searches give the same list (same pairs, order, padding, ``dij``, ``count`` and
+``overflow``; tests/test_cells.py): the dense O(N²) search over an ``(N, N)`` candidate
+matrix with a row-wise compaction (:func:`_row_major_nonzero`), kept as the reference,
+and the O(N) cell search of :mod:`jamshear.cells` (cells in fractional coordinates sized
+so that the tilt cannot hide a neighbour; derivation there). ``method="auto"`` (every
+call site's default) takes the dense search up to ``DENSE_MAX_N`` particles and the cells
+above. Measured (benchmarks/README.md, "Pair lists in O(N)"): cells are faster from
+N = 256 on (1.8 vs 8.1 ms; at N = 4000, 20 ms vs 2.4 s) and cost 8–24 force evaluations
+per build up to N = 2.56·10⁵. Below N ≈ 10³ both take a few ms; ``DENSE_MAX_N = 512``
+keeps the small systems of the tests and of the paper's N = 256 on the programs they
+were validated with (a choice, not a measured optimum: the lists are identical). The batch is built one sample at a time (``lax.map``)
+and the time loop rebuilds only the samples that need it. Sort keys ``i N + j`` need
+int64 beyond N = 46 340 (:func:`pair_keys`; the runs enable x64).
 """
 
 from __future__ import annotations
@@ -45,7 +53,7 @@ from jamshear import cells
 
 Array = jnp.ndarray
 
-DENSE_MAX_N = 1024  # "auto" search: dense up to here, cells above (measured, module docstring)
+DENSE_MAX_N = 512  # "auto": dense search up to here, cells above (module docstring)
 
 
 class PairList(NamedTuple):
@@ -160,8 +168,9 @@ def build(s, diameters, L, gamma, r_list: float, capacity: int,
       method: ``"auto"`` (dense up to ``DENSE_MAX_N`` particles, cells above),
         ``"dense"`` or ``"cells"`` (static); every method gives the same list.
     """
+    method = resolve_method(method, np.shape(s)[-2])  # concrete in the jit cache key
     return _build_jit(s, diameters, L, gamma, float(r_list), int(capacity),
-                      None if skin is None else float(skin), str(method))
+                      None if skin is None else float(skin), method)
 
 
 def build_fn(s, diameters, L, gamma, r_list: float, capacity: int,
@@ -249,8 +258,12 @@ def needs_rebuild(pairs: PairList, s, L, gamma, r_cut: float, skin: float) -> Ar
 
 
 def pair_keys(pairs: PairList, n: int) -> Array:
-    """Sort keys ``i N + j`` (padding has the largest key), shape ``(..., P)``."""
-    return pairs.i.astype(jnp.int64 if jax.config.jax_enable_x64 else jnp.int32) * n + pairs.j
+    """Sort keys ``i N + j`` (padding has the largest key), shape ``(..., P)``; int64
+    (int32 keys overflow beyond N = 46 340, where ``N² > 2³¹``)."""
+    if not jax.config.jax_enable_x64 and n * n > np.iinfo(np.int32).max:
+        raise ValueError(f"pair_keys: N = {n} needs int64 keys; enable jax_enable_x64")
+    dtype = jnp.int64 if jax.config.jax_enable_x64 else jnp.int32
+    return pairs.i.astype(dtype) * n + pairs.j.astype(dtype)
 
 
 def carry_over(old: PairList, new: PairList, values, n: int, fill=0):

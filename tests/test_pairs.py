@@ -1,5 +1,7 @@
 """Half pair lists in a shearing box (SPEC §12): completeness, overflow, shear-aware
-rebuild test, carry-over of per-pair data. Reference: brute force over periodic images."""
+rebuild test, carry-over of per-pair data. Reference: brute force over periodic images.
+The list tests run for both searches, dense and cells (tests/test_cells.py compares the
+two in depth)."""
 
 import itertools
 
@@ -43,11 +45,15 @@ def listed(pl):
     return set(zip(np.asarray(pl.i)[m].tolist(), np.asarray(pl.j)[m].tolist()))
 
 
+METHODS = ["dense", "cells"]
+
+
+@pytest.mark.parametrize("method", METHODS)
 @pytest.mark.parametrize("gamma", [0.0, 0.5, -0.37, 0.11])
-def test_build_finds_exactly_the_brute_force_pairs(gamma):
+def test_build_finds_exactly_the_brute_force_pairs(gamma, method):
     s, d, L = config(seed=1)
     r_list = R_CUT + SKIN
-    pl = P.build(jnp.asarray(s), jnp.asarray(d), L, gamma, r_list, 1024)
+    pl = P.build(jnp.asarray(s), jnp.asarray(d), L, gamma, r_list, 1024, method=method)
     want = brute_pairs(s, L, gamma, r_list)
     assert listed(pl) == want
     assert int(pl.count) == len(want) and not bool(pl.overflow)
@@ -64,19 +70,20 @@ def test_build_finds_exactly_the_brute_force_pairs(gamma):
     assert float(pl.gamma_ref) == gamma
 
 
+@pytest.mark.parametrize("method", METHODS)
 @pytest.mark.parametrize("gamma", [0.0, -0.37])
-def test_build_per_pair_radius(gamma):
+def test_build_per_pair_radius(gamma, method):
     """``skin=``: pairs within d_ij + skin exactly (brute force), a strict subset of the
     uniform r_cut + skin list for a bidisperse mixture; count_candidates agrees."""
     s, d, L = config(n=96, seed=11, phi=0.86)
     dij = 0.5 * (d[:, None] + d[None, :])
-    pl = P.build(jnp.asarray(s), jnp.asarray(d), L, gamma, R_CUT + SKIN, 2048, SKIN)
+    pl = P.build(jnp.asarray(s), jnp.asarray(d), L, gamma, R_CUT + SKIN, 2048, SKIN, method)
     want = brute_pairs(s, L, gamma, dij + SKIN)
     assert listed(pl) == want
     uniform = brute_pairs(s, L, gamma, R_CUT + SKIN)
     assert want < uniform and len(want) < 0.95 * len(uniform)
     assert int(P.count_candidates(jnp.asarray(s), L, gamma, R_CUT + SKIN, jnp.asarray(d),
-                                  SKIN)) == len(want)
+                                  SKIN, method)) == len(want)
     m = np.asarray(pl.mask)
     np.testing.assert_array_equal(np.asarray(pl.dij)[m],
                                   dij[np.asarray(pl.i)[m], np.asarray(pl.j)[m]])
@@ -84,14 +91,15 @@ def test_build_per_pair_radius(gamma):
         P.count_candidates(jnp.asarray(s), L, gamma, R_CUT + SKIN, skin=SKIN)
 
 
-def test_build_batched_and_count_candidates():
+@pytest.mark.parametrize("method", METHODS)
+def test_build_batched_and_count_candidates(method):
     cfgs = [config(n=48, seed=s, phi=p) for s, p in [(2, 0.8), (3, 0.9)]]
     s = jnp.asarray(np.stack([c[0] for c in cfgs]))
     d = jnp.asarray(np.stack([c[1] for c in cfgs]))
     L = jnp.asarray([c[2] for c in cfgs])
     g = jnp.asarray([0.2, -0.4])
-    pl = P.build(s, d, L, g, 1.3, 512)
-    counts = P.count_candidates(s, L, g, 1.3)
+    pl = P.build(s, d, L, g, 1.3, 512, method=method)
+    counts = P.count_candidates(s, L, g, 1.3, method=method)
     for b in range(2):
         want = brute_pairs(cfgs[b][0], cfgs[b][2], float(g[b]), 1.3)
         one = jax.tree.map(lambda a: a[b], pl)
@@ -129,11 +137,12 @@ def test_row_major_nonzero_equals_jnp_nonzero(n, density, capacity):
         np.testing.assert_array_equal(np.asarray(g), np.asarray(w))
 
 
-def test_overflow_flag_instead_of_silent_drop():
+@pytest.mark.parametrize("method", METHODS)
+def test_overflow_flag_instead_of_silent_drop(method):
     s, d, L = config(seed=4)
     want = brute_pairs(s, L, 0.1, 1.3)
     cap = len(want) - 5
-    pl = P.build(jnp.asarray(s), jnp.asarray(d), L, 0.1, 1.3, cap)
+    pl = P.build(jnp.asarray(s), jnp.asarray(d), L, 0.1, 1.3, cap, method=method)
     assert bool(pl.overflow)
     assert int(pl.count) == len(want) > cap
     # batched: only the sample that does not fit is flagged
@@ -141,7 +150,7 @@ def test_overflow_flag_instead_of_silent_drop():
     n2 = len(brute_pairs(s2, L2, 0.1, 1.3))
     assert n2 < cap
     pl = P.build(jnp.asarray(np.stack([s, s2])), jnp.asarray(np.stack([d, d2])),
-                 jnp.asarray([L, L2]), 0.1, 1.3, cap)
+                 jnp.asarray([L, L2]), 0.1, 1.3, cap, method=method)
     np.testing.assert_array_equal(pl.overflow, [True, False])
     np.testing.assert_array_equal(pl.count, [len(want), n2])
 
