@@ -24,11 +24,19 @@ changed by at most ``2 (1 + |γ|) u + |Δγ| (d_ij + 2u)``. A build that finds m
 flag instead of dropping pairs silently; the runner then re-allocates and redoes the
 chunk.
 
-The build is a dense O(N²) search per sample (``lax.map`` over samples to bound memory)
-with a row-wise compaction (:func:`_row_major_nonzero`): rebuilds are rare under
-oscillatory shear (the absorbing state barely moves; a plastic sample at γ0 = 0.1 needs
-~10 per cycle of 12 566 steps), and one build costs ~5 ms at N = 1000 on one CPU core
-(``benchmarks/bench_rebuild.py``); the time loop rebuilds only the samples that need it.
+Two searches give the same list (same pairs, order, padding, ``dij``, ``count`` and
+``overflow``; tests/test_cells.py): the dense O(N²) search over an ``(N, N)`` candidate
+matrix with a row-wise compaction (:func:`_row_major_nonzero`), kept as the reference,
+and the O(N) cell search of :mod:`jamshear.cells` (cells in fractional coordinates sized
+so that the tilt cannot hide a neighbour; derivation there). ``method="auto"`` (every
+call site's default) takes the dense search up to ``DENSE_MAX_N`` particles and the cells
+above. Measured (benchmarks/README.md, "Pair lists in O(N)"): cells are faster from
+N = 256 on (1.8 vs 8.1 ms; at N = 4000, 20 ms vs 2.4 s) and cost 8–24 force evaluations
+per build up to N = 2.56·10⁵. Below N ≈ 10³ both take a few ms; ``DENSE_MAX_N = 512``
+keeps the small systems of the tests and of the paper's N = 256 on the programs they
+were validated with (a choice, not a measured optimum: the lists are identical). The batch is built one sample at a time (``lax.map``)
+and the time loop rebuilds only the samples that need it. Sort keys ``i N + j`` need
+int64 beyond N = 46 340 (:func:`pair_keys`; the runs enable x64).
 """
 
 from __future__ import annotations
@@ -40,8 +48,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jamshear import cells
+
 
 Array = jnp.ndarray
+
+DENSE_MAX_N = 512  # "auto": dense search up to here, cells above (module docstring)
 
 
 class PairList(NamedTuple):
@@ -118,17 +130,31 @@ def _row_major_nonzero(cand, capacity: int):
     return jax.lax.cond(jnp.max(per_row) > width, generic, rows, None)
 
 
-def _build_one(s, diameters, L, gamma, r_list, capacity, skin=None):
-    cand = _candidates_one(s, L, gamma, r_list, diameters, skin)
-    count = jnp.sum(cand, dtype=jnp.int32)
-    i, j = _row_major_nonzero(cand, capacity)
+def _build_one(s, diameters, L, gamma, r_list, capacity, skin=None, method="dense"):
+    if method == "cells":
+        i, j, count = cells.search(s, diameters, L, gamma, r_list, capacity, skin)
+    else:
+        cand = _candidates_one(s, L, gamma, r_list, diameters, skin)
+        count = jnp.sum(cand, dtype=jnp.int32)
+        i, j = _row_major_nonzero(cand, capacity)
     mask = jnp.arange(capacity) < count
     dij = 0.5 * (diameters[i] + diameters[j])
     return i, j, mask, dij, count
 
 
+def resolve_method(method: str, n: int) -> str:
+    """``"dense"`` or ``"cells"`` for ``method`` in ``{"auto", "dense", "cells"}``:
+    ``"auto"`` takes the dense search up to ``DENSE_MAX_N`` particles (module
+    docstring)."""
+    if method == "auto":
+        return "dense" if n <= DENSE_MAX_N else "cells"
+    if method not in ("dense", "cells"):
+        raise ValueError(f"method={method!r}: expected 'auto', 'dense' or 'cells'")
+    return method
+
+
 def build(s, diameters, L, gamma, r_list: float, capacity: int,
-          skin: float | None = None) -> PairList:
+          skin: float | None = None, method: str = "auto") -> PairList:
     """Build the half pair list of ``s`` in the box ``B(γ)`` (jitted; see :func:`build_fn`).
 
     Args:
@@ -139,23 +165,27 @@ def build(s, diameters, L, gamma, r_list: float, capacity: int,
       capacity: pairs per sample (static).
       skin: if given (static), list each pair within ``min(r_list, d_ij + skin)``
         instead of within ``r_list`` (module docstring).
+      method: ``"auto"`` (dense up to ``DENSE_MAX_N`` particles, cells above),
+        ``"dense"`` or ``"cells"`` (static); every method gives the same list.
     """
+    method = resolve_method(method, np.shape(s)[-2])  # concrete in the jit cache key
     return _build_jit(s, diameters, L, gamma, float(r_list), int(capacity),
-                      None if skin is None else float(skin))
+                      None if skin is None else float(skin), method)
 
 
 def build_fn(s, diameters, L, gamma, r_list: float, capacity: int,
-             skin: float | None = None) -> PairList:
+             skin: float | None = None, method: str = "auto") -> PairList:
     """Traceable form of :func:`build` (use inside jitted code)."""
     s = jnp.asarray(s)
     batch = s.shape[:-2]
     n = s.shape[-2]
+    method = resolve_method(method, n)
     L = jnp.broadcast_to(jnp.asarray(L, s.dtype), batch)
     gamma = jnp.broadcast_to(jnp.asarray(gamma, s.dtype), batch)
     diameters = jnp.broadcast_to(diameters, batch + (n,))
 
     def one(args):
-        return _build_one(*args, r_list, capacity, skin)
+        return _build_one(*args, r_list, capacity, skin, method)
 
     if batch:
         flat = (
@@ -173,9 +203,10 @@ def build_fn(s, diameters, L, gamma, r_list: float, capacity: int,
 
 
 def count_candidates(s, L, gamma, r_list: float, diameters=None,
-                     skin: float | None = None) -> np.ndarray:
+                     skin: float | None = None, method: str = "auto") -> np.ndarray:
     """Number of pairs :func:`build` would list, per sample (host helper for sizing);
-    ``diameters (..., N)`` are needed with ``skin``."""
+    ``diameters (..., N)`` are needed with ``skin``. O(N) memory above ``DENSE_MAX_N``
+    (``method`` as in :func:`build`)."""
     s = jnp.asarray(s)
     batch = s.shape[:-2]
     n = s.shape[-2]
@@ -186,18 +217,21 @@ def count_candidates(s, L, gamma, r_list: float, diameters=None,
     d = jnp.broadcast_to(jnp.asarray(1.0 if diameters is None else diameters, s.dtype),
                          batch + (n,))
     skin = None if skin is None else float(skin)
-    f = lambda a, b, c, e: _count_one(a, b, c, e, float(r_list), skin)  # noqa: E731
+    method = resolve_method(method, n)
+    f = lambda a, b, c, e: _count_one(a, b, c, e, float(r_list), skin, method)  # noqa: E731
     if not batch:
         return np.asarray(f(s, L, gamma, d))
     flat = zip(s.reshape((-1, n, 2)), L.reshape(-1), gamma.reshape(-1), d.reshape((-1, n)))
     return np.array([int(f(*a)) for a in flat]).reshape(batch)
 
 
-_build_jit = jax.jit(build_fn, static_argnums=(4, 5, 6))
+_build_jit = jax.jit(build_fn, static_argnums=(4, 5, 6, 7))
 
 
-@partial(jax.jit, static_argnums=(4, 5))
-def _count_one(s, L, gamma, diameters, r_list, skin):
+@partial(jax.jit, static_argnums=(4, 5, 6))
+def _count_one(s, L, gamma, diameters, r_list, skin, method):
+    if method == "cells":
+        return cells.search(s, diameters, L, gamma, r_list, 0, skin)[2]
     return jnp.sum(_candidates_one(s, L, gamma, r_list, diameters, skin))
 
 
@@ -224,8 +258,12 @@ def needs_rebuild(pairs: PairList, s, L, gamma, r_cut: float, skin: float) -> Ar
 
 
 def pair_keys(pairs: PairList, n: int) -> Array:
-    """Sort keys ``i N + j`` (padding has the largest key), shape ``(..., P)``."""
-    return pairs.i.astype(jnp.int64 if jax.config.jax_enable_x64 else jnp.int32) * n + pairs.j
+    """Sort keys ``i N + j`` (padding has the largest key), shape ``(..., P)``; int64
+    (int32 keys overflow beyond N = 46 340, where ``N² > 2³¹``)."""
+    if not jax.config.jax_enable_x64 and n * n > np.iinfo(np.int32).max:
+        raise ValueError(f"pair_keys: N = {n} needs int64 keys; enable jax_enable_x64")
+    dtype = jnp.int64 if jax.config.jax_enable_x64 else jnp.int32
+    return pairs.i.astype(dtype) * n + pairs.j.astype(dtype)
 
 
 def carry_over(old: PairList, new: PairList, values, n: int, fill=0):
