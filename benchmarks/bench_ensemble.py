@@ -1,7 +1,7 @@
 """Particle-steps per second of batched N = 1000 ensembles on whatever devices are present,
 and the projected wall time of the paper-scale Fig. 2 sweep.
 
-Runs the production chunk of ``jamshear.run`` (overdamped step + stress harmonics, the
+Runs the production chunk of ``jamshear.oscillatory`` (overdamped step + stress harmonics, the
 work of every cycle but the last) on B packings at φ = 0.87 (random positions relaxed with FIRE
 to max|F| ≤ 1e-6: unrelaxed overlaps would move particles so fast that the pair list is
 rebuilt every few steps, which no production run does), sharded over all local devices
@@ -30,7 +30,7 @@ import numpy as np  # noqa: E402
 
 from jamshear import accumulate as A  # noqa: E402
 from jamshear import pairs as P  # noqa: E402
-from jamshear import run as R  # noqa: E402
+from jamshear import oscillatory as R  # noqa: E402
 from jamshear.dynamics.overdamped import ListParams, System, overdamped  # noqa: E402
 from jamshear.packing import bidisperse_diameters, box_side, relax  # noqa: E402
 

@@ -27,9 +27,9 @@ _LAZY = {
     "read_packings": ("jamshear.io", "read_packings"),
     "write_packings": ("jamshear.io", "write_packings"),
     "Packings": ("jamshear.io", "Packings"),
-    "make_config": ("jamshear.run", "make_config"),
-    "run": ("jamshear.run", "run"),
-    "write_run": ("jamshear.run", "write_run"),
+    "make_config": ("jamshear.oscillatory", "make_config"),
+    "run": ("jamshear.oscillatory", "run"),
+    "write_run": ("jamshear.oscillatory", "write_run"),
     "run_aqs": ("jamshear.aqs", "run_aqs"),
 }
 

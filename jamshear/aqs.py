@@ -259,9 +259,9 @@ def run_aqs(packings: Packings, gamma0, cycles: int, *, steps_per_cycle: int = 2
       max_iter: minimiser iterations allowed per strain step (raise if exceeded).
       record_cycles: last cycles whose per-step positions go to ``trajectory/`` (≤ 2).
     Returns:
-      ``{"data": …, "attrs": …}`` with the datasets of :func:`jamshear.run.run` (those
+      ``{"data": …, "attrs": …}`` with the datasets of :func:`jamshear.oscillatory.run` (those
       meaningful here) plus ``aqs/…`` (docs/aqs.md); write it with
-      :func:`jamshear.run.write_run`.
+      :func:`jamshear.oscillatory.write_run`.
     """
     require_x64()
     S, N = packings.n_samples, packings.n_particles

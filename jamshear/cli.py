@@ -107,7 +107,7 @@ def main(argv=None) -> int:
             raise
         return fail(f"error: {e}", EXIT_IO)
     except Exception as e:
-        from jamshear.run import Interrupted, RunFault
+        from jamshear.oscillatory import Interrupted, RunFault
 
         if args.debug or not isinstance(e, (Interrupted, RunFault)):
             raise

@@ -8,7 +8,7 @@ Two differentiable pipelines, both pure JAX functions of arrays (jit / grad / vm
    ``cycles`` cycles of ``n_step = ceil(2π/(ωΔt))`` steps, and the last cycle's
    ``G' = (2/(n_step γ0)) Σ_n σ_n sin θ_n``, ``G'' = (2/(n_step γ0)) Σ_n σ_n cos θ_n``
    (paper Eqs. 4, 5 by the rectangle rule, σ measured before each step as in
-   :func:`jamshear.run.run`). The pair list is *fixed* (no rebuild inside a
+   :func:`jamshear.oscillatory.run`). The pair list is *fixed* (no rebuild inside a
    differentiated program): build it with :func:`fixed_pairs` and a skin large enough
    for the whole run; the run returns the largest value of the shear-aware rebuild
    bound (:func:`jamshear.pairs.needs_rebuild`) over all steps, and :func:`storage_modulus`

@@ -1,7 +1,7 @@
 """Reproduce the paper's figures: recipes, cached runs, figures and ``report.md``.
 
 ``reproduce(scale, out)`` plans the runs a recipe needs (:func:`plan`), prints their
-estimated cost, runs what is missing (each run is one batched :func:`jamshear.run.run`
+estimated cost, runs what is missing (each run is one batched :func:`jamshear.oscillatory.run`
 call mixing φ and γ0 per sample, cached as ``out/runs/<name>.h5`` and resumed from
 ``out/runs/<name>.ckpt`` after an interruption), then draws every figure with
 :mod:`jamshear.plot` (``out/<figure>.png``) and writes ``out/report.md`` with the numbers
@@ -265,7 +265,7 @@ def _select(pk, recipe: Recipe, job: Job, samples_per_phi: int):
 
 def run_job(job: Job, recipe: Recipe, pk_all, samples_per_phi: int, out: Path, log=print):
     """Run (or resume) one job and write ``out/runs/<name>.h5``; returns wall seconds."""
-    from jamshear import run as R
+    from jamshear import oscillatory as R
     from jamshear.io import packing_hash
 
     pk, g0 = _select(pk_all, recipe, job, samples_per_phi)

@@ -205,7 +205,7 @@ def execute(root, cfg: SweepConfig, part: int = 0, parts: int = 1, progress=True
             barrier=None, log=print) -> list[Path]:
     """Run this part's share of the sweep; returns the run files it wrote."""
     from jamshear import __version__
-    from jamshear import run as R
+    from jamshear import oscillatory as R
 
     root = Path(root)
     check_range("parts", parts, 1, None, integer=True)

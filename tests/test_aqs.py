@@ -124,7 +124,7 @@ def test_loss_modulus_at_large_amplitudes(reference_packing):
 
 def test_run_file_round_trip(small, tmp_path):
     from jamshear.io import open_h5
-    from jamshear.run import write_run
+    from jamshear.oscillatory import write_run
 
     _, res = small
     path = tmp_path / "aqs.h5"

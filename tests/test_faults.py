@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 from jamshear import cli
-from jamshear import run as R
+from jamshear import oscillatory as R
 from jamshear.io import (load_checkpoint, packing_hash, read_packings, stale_temporaries,
                          write_h5, write_packings)
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from jamshear import io as jio
-from jamshear import run as R
+from jamshear import oscillatory as R
 from jamshear.io import (SCHEMA_VERSION, FileFormatError, Packings, atomic_path,
                          load_checkpoint, open_h5, read_packings, save_checkpoint,
                          stale_temporaries, write_h5, write_packings)

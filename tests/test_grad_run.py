@@ -1,7 +1,7 @@
 """Gradients through a short oscillatory run and through the relaxation (jamshear.grad).
 
 References: central finite differences of the same function (run), the engine
-jamshear.run.run (same Euler scheme with list rebuilds), the independent static
+jamshear.oscillatory.run (same Euler scheme with list rebuilds), the independent static
 modulus of ../shared/reference, and the compiled memory of the reverse pass.
 """
 
@@ -49,7 +49,7 @@ def test_run_gradient_matches_finite_differences(setup):
 
 def test_run_matches_engine(setup):
     from jamshear.io import Packings
-    from jamshear.run import make_config, run
+    from jamshear.oscillatory import make_config, run
 
     ref = setup["ref"]
     L = setup["L"]

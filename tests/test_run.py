@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from jamshear import run as R
+from jamshear import oscillatory as R
 from jamshear.analysis import fourier as F
 from jamshear.analysis import moduli as M
 from jamshear.checks import ParameterError

@@ -124,7 +124,7 @@ def test_sharded_chunk_compiles_once():
     script = textwrap.dedent("""
         import jax, jax.numpy as jnp, numpy as np
         jax.config.update("jax_enable_x64", True)
-        from jamshear import accumulate as A, pairs as P, run as R
+        from jamshear import accumulate as A, pairs as P, oscillatory as R
         from jamshear.dynamics.overdamped import ListParams, System, overdamped
         n, b = 32, 4
         rng = np.random.default_rng(0)

@@ -16,7 +16,7 @@ import pytest
 
 from jamshear import energy as E
 from jamshear import pairs as P
-from jamshear import run as R
+from jamshear import oscillatory as R
 from jamshear.dynamics import underdamped as U
 from jamshear.dynamics.overdamped import ListParams, System
 from jamshear.io import Packings

@@ -27,7 +27,7 @@ def run(args) -> int:
     import numpy as np
 
     from jamshear import packing
-    from jamshear import run as R
+    from jamshear import oscillatory as R
     from jamshear.analysis.moduli import ensemble_mean
     from jamshear.io import write_packings
 

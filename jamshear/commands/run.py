@@ -62,7 +62,7 @@ def run(args) -> int:
     import numpy as np
 
     from jamshear import __version__
-    from jamshear import run as R
+    from jamshear import oscillatory as R
     from jamshear.checks import check_range
     from jamshear.checks import ParameterError
     from jamshear.commands.common import (check_output_path, parse_samples,
@@ -128,7 +128,7 @@ def _run_aqs(args, out, pk, idx) -> int:
     import numpy as np
 
     from jamshear import __version__
-    from jamshear import run as R
+    from jamshear import oscillatory as R
     from jamshear.aqs import run_aqs
 
     meta = {"packings": str(args.packings), "samples_selected": idx, "version": __version__}

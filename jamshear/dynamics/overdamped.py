@@ -170,7 +170,7 @@ def overdamped(n_step: int, dt_eff: float, lp: ListParams) -> Stepper:
 
 
 def from_config(n_step: int, dt_eff: float, lp: ListParams, config) -> Stepper:
-    """Factory used by :func:`jamshear.run.run` (``config`` is a ``RunConfig``)."""
+    """Factory used by :func:`jamshear.oscillatory.run` (``config`` is a ``RunConfig``)."""
     del config  # ζ and k travel per sample in System
     return overdamped(n_step, dt_eff, lp)
 

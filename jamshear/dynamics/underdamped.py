@@ -187,7 +187,7 @@ def underdamped(n_step: int, dt_eff: float, lp: ListParams, mass: float = 1.0,
 
 
 def from_config(n_step: int, dt_eff: float, lp: ListParams, config) -> Stepper:
-    """Factory used by :func:`jamshear.run.run`: m = 1, η = √(m k) (RunConfig has no
+    """Factory used by :func:`jamshear.oscillatory.run`: m = 1, η = √(m k) (RunConfig has no
     mass/eta fields yet; ``config.zeta`` is unused by this dynamics)."""
     mass = float(getattr(config, "mass", 1.0))
     eta = getattr(config, "eta", None)
