@@ -37,7 +37,7 @@ resumes, so no contact is ever missed.
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -49,6 +49,7 @@ from jamshear.checks import ParameterError, check_range, require_x64
 from jamshear.dynamics.overdamped import ListParams, System, maybe_rebuild
 from jamshear.io import Packings, packing_hash
 from jamshear.protocol import check_gamma0
+from jamshear.result import RunResult
 from jamshear.space import to_fractional, to_real
 
 Array = jnp.ndarray
@@ -245,7 +246,7 @@ def run_aqs(packings: Packings, gamma0, cycles: int, *, steps_per_cycle: int = 2
             K: int = 5, ftol: float = 1e-12, minimizer: str = "fire",
             max_iter: int = 200_000, skin: float = 0.3, k: float = 1.0, m_max: int = 4,
             d_c: float = 1e-4, record_cycles: int | None = None, progress: bool = False,
-            meta: dict | None = None) -> dict[str, Any]:
+            meta: dict | None = None) -> RunResult:
     """AQS oscillatory shear of a batch of packings (module docstring).
 
     Args:
@@ -259,9 +260,9 @@ def run_aqs(packings: Packings, gamma0, cycles: int, *, steps_per_cycle: int = 2
       max_iter: minimiser iterations allowed per strain step (raise if exceeded).
       record_cycles: last cycles whose per-step positions go to ``trajectory/`` (≤ 2).
     Returns:
-      ``{"data": …, "attrs": …}`` with the datasets of :func:`jamshear.oscillatory.run` (those
-      meaningful here) plus ``aqs/…`` (docs/aqs.md); write it with
-      :func:`jamshear.oscillatory.write_run`.
+      a :class:`jamshear.RunResult` with the fields of :func:`jamshear.run` (those
+      meaningful here) plus ``aqs_…`` (docs/aqs.md); write it with
+      :func:`jamshear.write_run`.
     """
     require_x64()
     S, N = packings.n_samples, packings.n_particles
@@ -370,36 +371,25 @@ def _check_converged(fm, cfg: AQSConfig, where: str):
             f"max_iter={cfg.max_iter} (max|F| = {fm.max():.3g}); increase max_iter or ftol")
 
 
-def _results(v: dict) -> dict[str, Any]:
-    from jamshear.analysis import contacts as C
+def _results(v: dict) -> RunResult:
     from jamshear.analysis import fourier as F
-    from jamshear.analysis import states as ST
+    from jamshear.runfile import assemble
 
     pk, g0, M_, K, cfg, cycles = v["packings"], v["g0"], v["M_"], v["K"], v["cfg"], v["cycles"]
     L = np.asarray(pk.box_size)
     state = v["state"]
-    dr_m = np.asarray(ST.displacements(jnp.asarray(v["strobe"]), v["m_max"]))
-    dr, period, absorbing = ST.state(dr_m, v["d_c"])
     R, a, b = F.coefficients(jnp.asarray(L[:, None, None, None] * v["last_s"]), K)
     sig_last = v["sig"][:, -1]
     gam_grid = g0[:, None] * np.sin(v["theta"])[None, :]
     loop = 0.5 * (v["sig"] + np.roll(v["sig"], -1, axis=-1)) * (
         np.roll(gam_grid, -1, axis=-1) - gam_grid)[:, None, :]
-    final = np.mod(L[:, None, None] * np.asarray(state.s), L[:, None, None])
     data = {
-        "G_storage": v["Gn"][:, -1, 0], "G_loss": v["Gppn"][:, -1, 0],
-        "G_storage_n": v["Gn"][:, -1], "G_loss_n": v["Gppn"][:, -1],
-        "G_storage_cycle": v["Gn"][..., 0], "G_loss_cycle": v["Gppn"][..., 0],
         "G_storage_n_cycle": v["Gn"], "G_loss_n_cycle": v["Gppn"],
-        "strobe_positions": v["strobe"], "dr_m": dr_m,
-        "dr": np.asarray(ST.dr_series(jnp.asarray(dr_m))),
-        "period": np.asarray(period), "absorbing": np.asarray(absorbing),
-        "fourier/R": np.mod(np.asarray(R), L[:, None, None]), "fourier/a": np.asarray(a),
-        "fourier/b": np.asarray(b),
-        "N_cc": np.asarray(C.n_cc(state.toggles)),
+        "strobe_positions": v["strobe"],
+        "fourier/R": np.asarray(R), "fourier/a": np.asarray(a), "fourier/b": np.asarray(b),
         "contact_toggles": np.asarray(state.toggles),
         "pair_i": np.asarray(state.pairs.i), "pair_j": np.asarray(state.pairs.j),
-        "final_positions": final,
+        "final_positions": L[:, None, None] * np.asarray(state.s),
         "trajectory/positions": v["traj"], "trajectory/sigma": v["traj_sig"],
         "trajectory/theta": np.tile(v["theta"], v["rc"]), "trajectory/z_mean": v["traj_z"],
         "energy/work": v["work"], "energy/dissipated": v["diss"],
@@ -408,8 +398,6 @@ def _results(v: dict) -> dict[str, Any]:
         "aqs/sigma_cycle": v["sig"],
         "aqs/dissipated": np.sum(loop, axis=-1) * (L**2)[:, None],
         "aqs/iterations": v["iters"], "aqs/max_force": v["fmax"],
-        "diameters": pk.diameters, "box_size": pk.box_size, "phi": pk.phi,
-        "gamma0": g0,
     }
     attrs = {
         "protocol": "aqs", "dynamics": "aqs", "omega": 0.0,
@@ -418,15 +406,5 @@ def _results(v: dict) -> dict[str, Any]:
         "max_iter": cfg.max_iter, "k": float(v["k"]), "d_c": v["d_c"], "m_max": v["m_max"],
         "skin": cfg.lp.skin, "pair_capacity": cfg.lp.capacity, "record_cycles": v["rc"],
         "record_phases": M_, "packing_hash": packing_hash(pk),
-        "N": pk.n_particles, "samples": pk.n_samples,
     }
-    if np.all(g0 == g0[0]):
-        attrs["gamma0"] = float(g0[0])
-    attrs.update(v["meta"] or {})
-    return {"data": data, "attrs": attrs}
-
-
-AQS_UNITS = {"aqs/sigma": "k", "aqs/sigma_cycle": "k", "aqs/dissipated": "k d0^2",
-             "aqs/gamma": "1", "aqs/theta": "rad", "aqs/max_force": "k d0",
-             "energy/work": "k d0^2", "energy/dissipated": "k d0^2",
-             "energy/potential": "k d0^2"}
+    return assemble(data, attrs, pk, g0, v["meta"])

@@ -24,6 +24,7 @@ COMMANDS = (
     "analyze",
     "reproduce",
     "export",
+    "plot",
 )
 
 

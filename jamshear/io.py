@@ -211,27 +211,20 @@ class Packings(NamedTuple):
         return Packings(*(np.asarray(a)[idx] for a in self))
 
 
-PACKING_UNITS = {
-    "positions": "d0",
-    "diameters": "d0",
-    "box_size": "d0",
-    "phi": "1",
-    "energy": "k d0^2",
-    "pressure": "k",
-    "sigma": "k",
-    "max_force": "k d0",
-    "z": "1",
-    "n_rattlers": "1",
-    "n_contacts": "1",
-    "phi_J": "1",
-    "seed": "1",
-}
+def _packing_units():
+    from jamshear import schema
+
+    return schema.units("packings")
 
 
 def write_packings(path, packings: Packings, extra: dict[str, np.ndarray], attrs: dict) -> None:
+    """Write S packings and ``extra`` per-sample datasets (names and units:
+    jamshear/schema.py ``PACKING``; a name outside it gets ``units="unknown"``)."""
     data = dict(zip(Packings._fields, packings))
     data.update(extra)
-    write_h5(path, data, attrs, kind="packings", units=PACKING_UNITS)
+    known = _packing_units()
+    write_h5(path, data, attrs, kind="packings",
+             units={name: known.get(name, "unknown") for name in data})
 
 
 def read_packings(path) -> tuple[Packings, dict[str, Any]]:

@@ -332,7 +332,7 @@ def check_time_step(pk: Packings, dt: float, k: float, zeta: float, skin: float,
 def run(packings: Packings, config: RunConfig, *, checkpoint: str | Path | None = None,
         resume: bool = False, checkpoint_interval: float = 300.0, progress: bool = True,
         check_dt: bool = True, meta: dict | None = None,
-        capacity: int | None = None, devices=None) -> dict[str, Any]:
+        capacity: int | None = None, devices=None) -> RF.RunResult:
     """Run the oscillatory protocol on a batch of packings.
 
     Args:
@@ -349,7 +349,8 @@ def run(packings: Packings, config: RunConfig, *, checkpoint: str | Path | None 
         the batch is padded with copies of its last sample to a multiple of their
         number and the padding is dropped from the results.
     Returns:
-      dict of result arrays and attributes (see docs/file-format.md, "Run file").
+      a :class:`jamshear.RunResult` (fields, shapes and units: jamshear/result.py,
+      docs/file-format.md "Run file").
     """
     require_x64()
     S = packings.n_samples
@@ -367,10 +368,8 @@ def run(packings: Packings, config: RunConfig, *, checkpoint: str | Path | None 
                   checkpoint_interval=checkpoint_interval, progress=progress,
                   check_dt=check_dt, meta=meta, capacity=capacity, mesh=mesh, phash=phash)
     if pad:
-        result["data"] = {k: (v if k in _SHARED_KEYS else v[:S])
-                          for k, v in result["data"].items()}
-        result["attrs"]["samples"] = S
-    result["attrs"]["devices"] = n_dev
+        result = result.select(np.arange(S))
+    result.attrs["devices"] = n_dev
     return result
 
 

@@ -417,3 +417,123 @@ def underdamped(gamma0, G, G_T, Gpp, Gpp_T, absorbing, phis, phi_j):
     b.set(xscale="log", xlabel=r"$\gamma_0$", ylabel="$G''$ [$k$]", title="(b) underdamped")
     a.legend(fontsize=8)
     return fig
+
+
+# ---------------------------------------------------------------- from a run result
+# The functions below take a jamshear.RunResult (jamshear.run, jamshear.run_aqs or
+# jamshear.read_run) and draw it; `jamshear plot RUN.h5 --kind …` calls the same ones.
+
+KINDS = ("moduli", "trajectory", "lissajous", "dr")
+
+
+def _groups(result):
+    """``[(label, sample indices)]`` of the (φ, γ0) groups of a result."""
+    keys = sorted({(round(float(p), 6), float(g)) for p, g in zip(result.phi, result.gamma0)})
+    out = []
+    for p, g in keys:
+        sel = np.nonzero(np.isclose(result.phi, p) & (result.gamma0 == g))[0]
+        out.append((f"$\\phi$={p:.4g}, $\\gamma_0$={g:.3g}", sel))
+    return out
+
+
+def _mean_se(x):
+    x = _a(x)
+    n = x.shape[0]
+    return x.mean(0), (x.std(0, ddof=1) / np.sqrt(n) if n > 1 else np.zeros(x.shape[1:]))
+
+
+def moduli(result):
+    """(a) G' and G'' of the last cycle against γ0, group means ± SE over the samples
+    (absorbing fraction ≥ ½ large markers); (b) G' and G'' of every cycle against the
+    cycle number, one curve per (φ, γ0) group. Moduli in k."""
+    fig, ax = _fig(2, size=(4.8, 3.8))
+    groups = _groups(result)
+    cols = _colors(len(groups))
+    ab = result.absorbing if result.absorbing is not None else np.ones(result.n_samples, bool)
+    g0 = np.array([float(result.gamma0[s[0]]) for _, s in groups])
+    for j, (name, marker) in enumerate((("G_storage", "o"), ("G_loss", "s"))):
+        vals = getattr(result, name)
+        m = np.array([_mean_se(vals[s][:, None])[0][0] for _, s in groups])
+        e = np.array([_mean_se(vals[s][:, None])[1][0] for _, s in groups])
+        f = np.array([np.mean(ab[s]) for _, s in groups])
+        _points(ax[0, 0], g0, m, e, f, f"C{j}", marker, ("$G'$", "$G''$")[j])
+    ax[0, 0].set(xscale="log" if np.all(g0 > 0) and len(g0) > 1 else "linear",
+                 xlabel=r"$\gamma_0$", ylabel="modulus [$k$]", title="(a) last cycle")
+    ax[0, 0].legend(fontsize=8)
+    if result.G_storage_cycle is not None:
+        c = np.arange(1, result.G_storage_cycle.shape[1] + 1)
+        for k, (lab, s) in enumerate(groups):
+            for y, ls in ((result.G_storage_cycle, "o-"), (result.G_loss_cycle, "s--")):
+                mm, ee = _mean_se(y[s])
+                ax[0, 1].errorbar(c, mm, yerr=ee, fmt=ls, ms=3, capsize=2, color=cols[k],
+                                  label=lab if ls == "o-" else None)
+        ax[0, 1].set(xlabel="cycle $n$", ylabel="$G'$ (o), $G''$ (s) [$k$]",
+                     title="(b) every cycle")
+        ax[0, 1].legend(fontsize=7)
+    return fig
+
+
+def trajectory(result, sample: int = 0, particle: int | None = None):
+    """The non-affine trajectory r̃(θ) − r̃(0) of one particle over the recorded cycles
+    (paper Fig. 1); ``particle`` defaults to the one with the largest |a⁽¹⁾|. Lengths
+    in d0."""
+    if result.trajectory_positions is None or result.trajectory_positions.shape[1] == 0:
+        raise ValueError("the result has no recorded trajectory (record_cycles = 0)")
+    if particle is None:
+        particle = int(np.argmax(np.linalg.norm(result.fourier_a[sample, 0], axis=-1)))
+    tr = _a(result.trajectory_positions[sample, :, particle])
+    tr = tr - tr[0]
+    rc = int(result.attrs.get("record_cycles", 1)) or 1
+    fig, ax = _fig(size=(4.6, 4.2))
+    a = ax[0, 0]
+    for c, part in enumerate(np.array_split(tr, rc)):
+        a.plot(part[:, 0], part[:, 1], "-", lw=1.2, label=f"recorded cycle {c + 1}")
+    a.plot([0], [0], "ko", ms=4)
+    a.set(xlabel=r"$\tilde x - \tilde x(0)$ [$d_0$]", ylabel=r"$\tilde y - \tilde y(0)$ [$d_0$]",
+          title=f"sample {sample} ($\\gamma_0$={float(result.gamma0[sample]):.3g}), "
+                f"particle {particle}")
+    a.set_aspect("equal", adjustable="datalim")
+    a.legend(fontsize=8)
+    return fig
+
+
+def lissajous(result, samples=None):
+    """Stress–strain loops σ(γ) over the recorded phases (elastic Lissajous curves),
+    one per sample (default: the first of each (φ, γ0) group); σ in k."""
+    if result.trajectory_sigma is None or result.trajectory_sigma.shape[1] == 0:
+        raise ValueError("the result has no recorded stress (record_cycles = 0)")
+    if samples is None:
+        samples = [int(s[0]) for _, s in _groups(result)]
+    th = _a(result.trajectory_theta)
+    fig, ax = _fig(size=(5.0, 4.0))
+    a = ax[0, 0]
+    cols = _colors(len(samples))
+    for k, s in enumerate(samples):
+        g = float(result.gamma0[s])
+        a.plot(g * np.sin(th), _a(result.trajectory_sigma[s]), "-", color=cols[k], lw=1.2,
+               label=f"sample {s}, $\\gamma_0$={g:.3g}")
+    a.set(xlabel=r"$\gamma = \gamma_0 \sin\theta$", ylabel=r"$\sigma$ [$k$]",
+          title="stress–strain loops, recorded cycles")
+    a.axhline(0, color="0.7", lw=0.5)
+    a.legend(fontsize=8)
+    return fig
+
+
+def dr(result):
+    """dr(n) = min_m dr_m(n) against the cycle n for every sample, with the absorbing
+    threshold d_c (lengths in d0)."""
+    if result.dr is None:
+        raise ValueError("the result has no dr (a file without states)")
+    labels = [f"sample {s}, $\\gamma_0$={float(g):.3g}" for s, g in enumerate(result.gamma0)]
+    c = np.arange(1, result.dr.shape[1] + 1)
+    return dr_vs_cycles(c, result.dr, labels, float(result.attrs.get("d_c", 1e-4)))
+
+
+def draw(result, kind: str = "moduli", **kw):
+    """The figure of ``kind`` (one of :data:`KINDS`) for a run result."""
+    if kind not in KINDS:
+        from jamshear.checks import ParameterError
+
+        raise ParameterError(f"kind={kind!r} is not one of {list(KINDS)}")
+    return {"moduli": moduli, "trajectory": trajectory, "lissajous": lissajous,
+            "dr": dr}[kind](result, **kw)

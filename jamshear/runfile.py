@@ -1,9 +1,8 @@
-"""What a run produces: host-side records, checkpoint packing, the result dict and the
-run file (docs/file-format.md, "Run file" and "Checkpoint")."""
+"""What a run produces: host-side records, checkpoint packing, the one result assembly
+(:func:`assemble`, a :class:`~jamshear.result.RunResult`) and the run file
+(docs/file-format.md, "Run file" and "Checkpoint")."""
 
 from __future__ import annotations
-
-from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -11,9 +10,11 @@ import numpy as np
 
 from jamshear import accumulate as A
 from jamshear import pairs as P
+from jamshear import schema
 from jamshear.analysis import contacts as C
 from jamshear.analysis import fourier as F
 from jamshear.analysis import states as ST
+from jamshear.result import RunResult
 
 
 class Tracker:
@@ -73,32 +74,23 @@ def unpack(arrays, state_cls):
     return state, acc, tracker
 
 
-def results(state, acc, tracker, system, config, osc, lp, packings, phash, meta, scheme):
+def results(state, acc, tracker, system, config, osc, lp, packings, phash, meta,
+            scheme) -> RunResult:
+    """The :class:`RunResult` of an oscillatory run from its final stepper state, the
+    accumulators and the per-cycle records."""
     n_step, K = osc.steps_per_cycle, config.K
-    Gn = tracker.G_cycle[:, -1]
-    Gppn = tracker.Gpp_cycle[:, -1]
     R, a, b = F.coefficients_from_sums(acc.sum_r, acc.sum_r_sin, acc.sum_r_cos, n_step)
-    R = np.asarray(R + acc.r_start)
-    L = np.asarray(system.L)
-    dr_m = np.asarray(ST.displacements(jnp.asarray(tracker.strobe), config.m_max))
-    dr, period, absorbing = ST.state(dr_m, config.d_c)
-    final = np.mod(np.asarray(system.L[:, None, None] * state.s), L[:, None, None])
+    g0 = np.asarray(config.gamma0)
     data = {
-        "G_storage": Gn[:, 0], "G_loss": Gppn[:, 0],
-        "G_storage_n": Gn, "G_loss_n": Gppn,
-        "G_storage_cycle": tracker.G_cycle[:, :, 0], "G_loss_cycle": tracker.Gpp_cycle[:, :, 0],
         "G_storage_n_cycle": tracker.G_cycle, "G_loss_n_cycle": tracker.Gpp_cycle,
         "strobe_positions": tracker.strobe,
-        "dr_m": dr_m, "dr": np.asarray(ST.dr_series(jnp.asarray(dr_m))),
-        "period": np.asarray(period), "absorbing": np.asarray(absorbing),
-        "fourier/R": np.mod(R, L[:, None, None]), "fourier/a": np.asarray(a),
+        "fourier/R": np.asarray(R + acc.r_start), "fourier/a": np.asarray(a),
         "fourier/b": np.asarray(b),
-        "N_cc": np.asarray(C.n_cc(acc.toggles)),
         "contact_toggles": np.asarray(acc.toggles),
         "pair_G_storage": np.asarray(2.0 * acc.pair_sin / (n_step * system.gamma0[:, None])),
         "pair_G_loss": np.asarray(2.0 * acc.pair_cos / (n_step * system.gamma0[:, None])),
         "pair_i": np.asarray(state.pairs.i), "pair_j": np.asarray(state.pairs.j),
-        "final_positions": final,
+        "final_positions": np.asarray(system.L[:, None, None] * state.s),
         "trajectory/positions": tracker.traj, "trajectory/sigma": tracker.traj_sigma,
         "trajectory/theta": tracker.traj_theta, "trajectory/z_mean": tracker.contact_z,
         "energy/work": tracker.energy_flow[..., 0],
@@ -106,10 +98,7 @@ def results(state, acc, tracker, system, config, osc, lp, packings, phash, meta,
         "energy/kinetic_sum": tracker.energy_flow[..., 2],
         "energy/potential": tracker.potential,
         "energy/kinetic": tracker.kinetic,
-        "diameters": packings.diameters, "box_size": packings.box_size,
-        "phi": packings.phi, "gamma0": np.asarray(config.gamma0),
     }
-    g0 = np.asarray(config.gamma0)
     attrs = {
         "omega": config.omega, "dt": config.dt, "dt_eff": osc.dt_eff,
         "steps_per_cycle": n_step, "cycles": config.cycles, "K": K,
@@ -117,32 +106,56 @@ def results(state, acc, tracker, system, config, osc, lp, packings, phash, meta,
         "k": config.k, "zeta": config.zeta, "d_c": config.d_c, "m_max": config.m_max,
         "skin": config.skin, "pair_capacity": lp.capacity, "record_cycles": config.record_cycles,
         "record_phases": config.record_phases, "packing_hash": phash,
-        "N": packings.n_particles, "samples": packings.n_samples,
     }
+    return assemble(data, attrs, packings, g0, meta)
+
+
+def assemble(data: dict, attrs: dict, packings, gamma0, meta=None) -> RunResult:
+    """The one result assembly of every protocol (oscillatory, AQS).
+
+    ``data`` holds the protocol's raw datasets by file name, among them
+    ``G_storage_n_cycle``/``G_loss_n_cycle`` (S, C, K) [k], ``strobe_positions``
+    (S, C+1, N, 2) [d0], ``fourier/R`` (S, N, 2) unwrapped, ``contact_toggles`` (S, P) and
+    ``final_positions`` (S, N, 2) unwrapped. Derived here, once for all protocols: the
+    last-cycle moduli G' = G'_1, G'_n (Eqs. 4, 5), the per-cycle G', the states
+    (dr_m, dr, period, absorbing with threshold ``attrs["d_c"]``), N_cc = Σ_p ⌊t_p/2⌋,
+    the wrapping of R and the final positions into [0, L)², the inputs per sample, and
+    the ``gamma0`` attribute when all samples share one amplitude. ``meta`` updates the
+    attributes last."""
+    d = dict(data)
+    L = np.asarray(packings.box_size)
+    Gn, Gppn = np.asarray(d["G_storage_n_cycle"]), np.asarray(d["G_loss_n_cycle"])
+    d.update({"G_storage": Gn[:, -1, 0], "G_loss": Gppn[:, -1, 0],
+              "G_storage_n": Gn[:, -1], "G_loss_n": Gppn[:, -1],
+              "G_storage_cycle": Gn[..., 0], "G_loss_cycle": Gppn[..., 0]})
+    dr_m = np.asarray(ST.displacements(jnp.asarray(d["strobe_positions"]), attrs["m_max"]))
+    dr, period, absorbing = ST.state(dr_m, attrs["d_c"])
+    d.update({"dr_m": dr_m, "dr": np.asarray(ST.dr_series(jnp.asarray(dr_m))),
+              "period": np.asarray(period), "absorbing": np.asarray(absorbing),
+              "N_cc": np.asarray(C.n_cc(jnp.asarray(d["contact_toggles"])))})
+    for name in ("fourier/R", "final_positions"):
+        d[name] = np.mod(np.asarray(d[name]), L[:, None, None])
+    d.update({"diameters": packings.diameters, "box_size": packings.box_size,
+              "phi": packings.phi, "gamma0": np.asarray(gamma0, np.float64)})
+    attrs = {**attrs, "N": packings.n_particles, "samples": packings.n_samples}
+    g0 = d["gamma0"]
     if np.all(g0 == g0[0]):
         attrs["gamma0"] = float(g0[0])
     attrs.update(meta or {})
-    return {"data": data, "attrs": attrs}
+    return RunResult.from_data(d, attrs)
 
 
-RUN_UNITS = {
-    "G_storage": "k", "G_loss": "k", "G_storage_n": "k", "G_loss_n": "k",
-    "G_storage_cycle": "k", "G_loss_cycle": "k", "G_storage_n_cycle": "k",
-    "G_loss_n_cycle": "k", "pair_G_storage": "k", "pair_G_loss": "k",
-    "strobe_positions": "d0", "dr_m": "d0", "dr": "d0",
-    "fourier/R": "d0", "fourier/a": "d0", "fourier/b": "d0", "final_positions": "d0",
-    "trajectory/positions": "d0", "trajectory/sigma": "k", "trajectory/theta": "rad",
-    "diameters": "d0", "box_size": "d0",
-}
+RUN_UNITS = schema.units("run")
 
 
-def write_run(path, result: dict[str, Any]) -> None:
-    """Write a :func:`run` result atomically as a ``kind="run"`` HDF5 file."""
+def write_run(path, result: RunResult) -> None:
+    """Write a :class:`~jamshear.result.RunResult` atomically as a ``kind="run"`` HDF5
+    file; every dataset gets its ``units`` attribute from jamshear/schema.py (datasets
+    outside the schema, ``result.extra``, get ``units="unknown"``)."""
     from jamshear.io import write_h5
 
-    units = dict(RUN_UNITS)
-    if result["attrs"].get("protocol") == "aqs":
-        from jamshear.aqs import AQS_UNITS
-
-        units.update(AQS_UNITS)
-    write_h5(path, result["data"], result["attrs"], kind="run", units=units)
+    if isinstance(result, dict):  # the former {"data", "attrs"} form
+        result = RunResult.from_data(result["data"], result["attrs"])
+    data = result.data
+    units = {name: RUN_UNITS.get(name, "unknown") for name in data}
+    write_h5(path, data, result.attrs, kind="run", units=units)

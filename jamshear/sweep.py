@@ -38,7 +38,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from jamshear.checks import ParameterError, check_n_particles, check_range
-from jamshear.io import FileFormatError, Packings, open_h5, read_attrs, write_h5
+from jamshear.io import FileFormatError, Packings
 
 _KEYS = {
     "n": int, "phi": list, "gamma0": list, "omega": list, "samples": int, "seed": int,
@@ -233,7 +233,7 @@ def execute(root, cfg: SweepConfig, part: int = 0, parts: int = 1, progress=True
                                          for m in task.members})}
         res = R.run(pk, rc, checkpoint=ckpt, resume=ckpt.exists(), progress=progress,
                     checkpoint_interval=cfg.checkpoint_interval, meta=meta)
-        res["data"]["sample_index"] = np.array([m[2] for m in task.members])
+        res = res.replace(sample_index=np.array([m[2] for m in task.members]))
         R.write_run(out, res)
         ckpt.unlink(missing_ok=True)
         written.append(out)
@@ -258,7 +258,6 @@ def merge_ready(root, cfg: SweepConfig, log=print) -> list[Path]:
     return done
 
 
-_SHARED = {"trajectory/theta"}
 _MUST_MATCH = ("omega", "dt", "dt_eff", "steps_per_cycle", "cycles", "K", "dynamics", "N",
                "record_cycles", "record_phases")
 
@@ -266,46 +265,19 @@ _MUST_MATCH = ("omega", "dt", "dt_eff", "steps_per_cycle", "cycles", "K", "dynam
 def merge_runs(files, out) -> None:
     """Concatenate run files along the sample axis (they must share ω, Δt, cycles, K,
     N and the recording settings); attributes of the first file are kept, per-file
-    packing hashes are listed."""
+    packing hashes are listed (:func:`jamshear.result.concat`)."""
+    from jamshear.result import concat, read_run
+    from jamshear.runfile import write_run
+
     files = [Path(f) for f in files]
     if not files:
         raise ParameterError("merge: no run files given")
-    datas, attrs = [], []
-    for f in files:
-        with open_h5(f, kind="run") as h:
-            d = {}
-            h.visititems(lambda name, obj: d.__setitem__(name, obj[()])
-                         if hasattr(obj, "shape") and not name.startswith("analysis/")
-                         else None)
-            datas.append(d)
-            attrs.append(read_attrs(h))
-    a0 = attrs[0]
-    for f, a in zip(files[1:], attrs[1:]):
-        bad = [k for k in _MUST_MATCH if a.get(k) != a0.get(k)]
+    results = [read_run(f) for f in files]
+    a0 = results[0].attrs
+    for f, r in zip(files[1:], results[1:]):
+        bad = [k for k in _MUST_MATCH if r.attrs.get(k) != a0.get(k)]
         if bad:
             raise ParameterError(f"merge: {f} differs from {files[0]} in {bad}")
-    keys = set(datas[0])
-    for f, d in zip(files[1:], datas[1:]):
-        if set(d) != keys:
+        if set(r.data) != set(results[0].data):
             raise ParameterError(f"merge: {f} has other datasets than {files[0]}")
-    merged = {}
-    for k in sorted(keys):
-        if k in _SHARED:
-            merged[k] = datas[0][k]
-        elif k in ("pair_i", "pair_j", "contact_toggles", "pair_G_storage", "pair_G_loss"):
-            width = max(d[k].shape[1] for d in datas)
-            fill = -1 if k in ("pair_i", "pair_j") else 0
-            merged[k] = np.concatenate([np.pad(d[k], ((0, 0), (0, width - d[k].shape[1])),
-                                               constant_values=fill) for d in datas])
-        else:
-            merged[k] = np.concatenate([d[k] for d in datas])
-    out_attrs = {k: v for k, v in a0.items() if k not in ("kind", "schema_version",
-                                                          "jamshear_version")}
-    out_attrs["samples"] = int(sum(len(d["G_storage"]) for d in datas))
-    out_attrs["merged_from"] = [str(f) for f in files]
-    out_attrs["packing_hash"] = [a.get("packing_hash") for a in attrs]
-    g0 = merged["gamma0"]
-    out_attrs.pop("gamma0", None)
-    if np.all(g0 == g0[0]):
-        out_attrs["gamma0"] = float(g0[0])
-    write_h5(out, merged, out_attrs, kind="run")
+    write_run(out, concat(results, sources=files))

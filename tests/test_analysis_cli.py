@@ -49,8 +49,9 @@ def runs(tmp_path, reference_packing):
     return tmp_path, a, b
 
 
-def test_analyze_merges_groups_and_writes_back(runs, capsys, reference_packing):
+def test_analyze_merges_groups_and_writes_next_to_the_input(runs, capsys, reference_packing):
     tmp, a, b = runs
+    before = (tmp / "a.h5").read_bytes()
     assert cli.main(["analyze", str(tmp / "a.h5"), str(tmp / "b.h5"), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     g = {r["gamma0"]: r for r in out["groups"]}
@@ -59,41 +60,74 @@ def test_analyze_merges_groups_and_writes_back(runs, capsys, reference_packing):
     assert abs(g[0.01]["G_storage"] - gs.mean()) < 1e-14
     assert abs(g[0.01]["G_storage_se"] - gs.std(ddof=1) / np.sqrt(3)) < 1e-14
     assert g[0.01]["fraction_absorbing"] == 1.0 and g[0.02]["fraction_absorbing"] == 0.0
-    assert out["yield"] == [{"phi": 0.87, "omega": 0.01, "gamma_c_lo": 0.01, "gamma_c_hi": 0.02}]
-    with h5py.File(tmp / "a.h5") as f:
-        np.testing.assert_array_equal(f["G_storage"][()], a["G_storage"])  # untouched
-        np.testing.assert_array_equal(f["analysis/absorbing"][()], [True, True, False])
-        np.testing.assert_array_equal(f["analysis/period"][()], [1, 1, 1])
+    assert out["yield"] == [{"phi": 0.87, "omega": 0.01, "gamma_c_lo": 0.01, "gamma_c_hi": 0.02,
+                             "text": "0.01 < gamma_c < 0.02"}]
+    assert (tmp / "a.h5").read_bytes() == before  # the input is never modified by default
+    with h5py.File(tmp / "a.analysis.h5") as f:
+        assert f.attrs["kind"] == "analysis" and f.attrs["source"] == str(tmp / "a.h5")
+        for name, ds in f.items():
+            if isinstance(ds, h5py.Dataset):
+                assert ds.attrs["units"], name
+        np.testing.assert_array_equal(f["absorbing"][()], [True, True, False])
+        np.testing.assert_array_equal(f["period"][()], [1, 1, 1])
         # affine part equals the Born modulus of the centres (independent formula)
         from jamshear import pairs
 
         p = reference_packing
         pl = pairs.build(p["positions"] / p["L"], p["diameters"], p["L"], 0.0, 1.0, 1024)
         born = float(energy.born_modulus(p["positions"] / p["L"], pl, p["L"], 0.0))
-        np.testing.assert_allclose(f["analysis/G_T1"][()] + f["analysis/G_T2"][()], born,
+        np.testing.assert_allclose(f["G_T1"][()] + f["G_T2"][()], born,
                                    rtol=1e-10)
-        tot = f["analysis/G_T"][()]
-        split = f["analysis/changing/G_T"][()] + f["analysis/persistent/G_T"][()]
+        tot = f["G_T"][()]
+        split = f["changing/G_T"][()] + f["persistent/G_T"][()]
         np.testing.assert_allclose(split, tot, rtol=1e-12)
-        assert f["analysis/a_magnitude"].shape == (3, 3)
-        assert f["analysis"].attrs["d_c"] == 1e-4
+        assert f["a_magnitude"].shape == (3, 3)
+        assert f.attrs["d_c"] == 1e-4
 
 
-def test_csv_table_rerun_and_no_write(runs, capsys):
+def test_csv_table_rerun_in_place_and_no_write(runs, capsys):
     tmp, a, b = runs
-    assert cli.main(["analyze", str(tmp / "a.h5"), "--csv"]) == 0
+    assert cli.main(["analyze", str(tmp / "a.h5"), "--csv", "--no-write"]) == 0
     rows = list(csv.DictReader(io.StringIO(capsys.readouterr().out)))
     assert len(rows) == 2 and rows[0]["gamma0"] == "0.01"
-    # a rerun with another d_c replaces the analysis group
-    assert cli.main(["analyze", str(tmp / "a.h5"), "--d-c", "1e-2"]) == 0
+    assert not (tmp / "a.analysis.h5").exists()
+    # --in-place: the analysis/ group of the run file, replaced by a rerun with another d_c
+    assert cli.main(["analyze", str(tmp / "a.h5"), "--in-place"]) == 0
+    assert cli.main(["analyze", str(tmp / "a.h5"), "--d-c", "1e-2", "--in-place"]) == 0
     text = capsys.readouterr().out
-    assert "G_storage" in text and "0.01" in text
+    assert "G'_T" in text and "[k]" in text and "legend:" in text
     with h5py.File(tmp / "a.h5") as f:
         assert bool(np.all(f["analysis/absorbing"][()]))
         assert f["analysis"].attrs["d_c"] == 1e-2
-    assert cli.main(["analyze", str(tmp / "b.h5"), "--no-write"]) == 0
+        np.testing.assert_array_equal(f["G_storage"][()], a["G_storage"])  # untouched
+    # --out names the analysis file
+    assert cli.main(["analyze", str(tmp / "b.h5"), "--out", str(tmp / "b_res.h5")]) == 0
+    assert (tmp / "b_res.h5").exists() and not (tmp / "b.analysis.h5").exists()
     with h5py.File(tmp / "b.h5") as f:
         assert "analysis" not in f
+
+
+def test_yield_bracket_is_one_sided_or_none_never_nan(runs, capsys):
+    """All amplitudes absorbing: γ_c lies above the sweep (one-sided), printed as such."""
+    tmp, a, b = runs
+    assert cli.main(["analyze", str(tmp / "a.h5"), "--d-c", "1", "--no-write"]) == 0
+    text = capsys.readouterr().out
+    assert "gamma_c > 0.02" in text and "nan" not in text.split("legend:")[0]
+
+
+def test_library_call_equals_the_cli(runs, capsys):
+    """`jamshear analyze` prints exactly jamshear.analyze(...).table()."""
+    import jamshear
+
+    tmp, a, b = runs
+    res = jamshear.analyze([tmp / "a.h5", tmp / "b.h5"])
+    assert cli.main(["analyze", str(tmp / "a.h5"), str(tmp / "b.h5"), "--no-write"]) == 0
+    assert capsys.readouterr().out.strip() == res.table().strip()
+    g = {r["gamma0"]: r for r in res.groups}
+    # binomial standard error sqrt(p(1-p)/(n-1)): 3 of 3 absorbing at 0.01 → 0, 0 of 2 at 0.02 → 0
+    assert g[0.01]["fraction_absorbing_se"] == 0.0 and g[0.02]["fraction_absorbing_se"] == 0.0
+    mixed = jamshear.analyze(tmp / "a.h5", d_c=1e-3 * 1.5)  # 0.02: plastic sample absorbs
+    assert {r["gamma0"]: r["fraction_absorbing"] for r in mixed.groups} == {0.01: 1.0, 0.02: 1.0}
 
 
 def test_bad_inputs_exit_2(tmp_path, capsys):

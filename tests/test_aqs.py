@@ -37,7 +37,7 @@ def small(reference_packing):
 def test_small_strain_matches_static_modulus(small):
     ref, res = small
     G = ref["ref"]["static"]["G_static"]
-    d = res["data"]
+    d = res.data
     # measured: |G'/G − 1| ≈ 1.5e-7 (γ0 = 1e-5), 7e-6 (γ0 = 1e-4; the first contact
     # nonlinearity); required by the issue: 1 %
     np.testing.assert_allclose(d["G_storage"], G, rtol=1e-4)
@@ -51,7 +51,7 @@ def test_small_step_energy_budget(small):
     D_m = ½ L² (G_aff − G) Δγ_m² (to O(Δγ³)), while its σ(γ) loop has zero area."""
     ref, res = small
     st = ref["ref"]["static"]
-    d = res["data"]
+    d = res.data
     gam = np.concatenate([d["aqs/gamma"], np.zeros((2, 1))], axis=1)
     pred = 0.5 * ref["L"] ** 2 * (st["G_aff"] - st["G_static"]) * np.sum(np.diff(gam) ** 2, 1)
     np.testing.assert_allclose(d["energy/dissipated"][:, 0], pred, rtol=1e-3)
@@ -62,8 +62,8 @@ def test_states_are_minima_and_sigma_path_consistent(small):
     """Stored strain-step states are minima at their γ (forces on a fresh list), their σ is
     the stored one, and the reversible σ(γ) is single valued: σ(θ) = σ(π − θ)."""
     ref, res = small
-    d = res["data"]
-    M = res["attrs"]["steps_per_cycle"]
+    d = res.data
+    M = res.attrs["steps_per_cycle"]
     L = ref["L"]
     for b in range(2):
         for m in (3, 5, 12):
@@ -85,7 +85,7 @@ def test_batched_equals_single(small, reference_packing):
     so round-off differs; measured 4e-14 in σ ≈ 2e-4, bound ftol/λ_min · Ξ/L² ~ 1e-11)."""
     _, res = small
     one = aqs.run_aqs(_packings(reference_packing, 1), 1e-4, 1, steps_per_cycle=16, ftol=FTOL)
-    np.testing.assert_allclose(one["data"]["aqs/sigma"][0], res["data"]["aqs/sigma"][1],
+    np.testing.assert_allclose(one.data["aqs/sigma"][0], res.data["aqs/sigma"][1],
                                rtol=0, atol=1e-12)
 
 
@@ -99,7 +99,7 @@ def test_loss_modulus_vanishes_without_hysteresis(reference_packing):
     """
     g0 = np.array([2e-2, 1e-4, 1e-5])
     res = aqs.run_aqs(_packings(reference_packing, 3), g0, 3, steps_per_cycle=64, ftol=FTOL)
-    d = res["data"]
+    d = res.data
     gs, gl = d["G_storage"], d["G_loss"]
     assert gl[0] > 0.02 * gs[0] and d["N_cc"][0] > 0
     assert np.all(np.abs(gl[1:]) < 1e-5 * gs[1:])
@@ -116,7 +116,7 @@ def test_loss_modulus_at_large_amplitudes(reference_packing):
     reversible contact changes and G'' ≈ 1e-11."""
     res = aqs.run_aqs(_packings(reference_packing, 3), [3e-3, 1e-2, 2e-2], 4,
                       steps_per_cycle=128, ftol=FTOL)
-    d = res["data"]
+    d = res.data
     assert np.all(d["N_cc"] > 0)
     assert abs(d["G_loss"][0]) < 1e-6 * d["G_storage"][0]
     assert np.all(d["G_loss"][1:] > 0.02 * d["G_storage"][1:])
@@ -131,7 +131,7 @@ def test_run_file_round_trip(small, tmp_path):
     write_run(path, res)
     with open_h5(path, kind="run") as f:
         assert f.attrs["protocol"] == "aqs"
-        np.testing.assert_array_equal(f["G_storage"][()], res["data"]["G_storage"])
+        np.testing.assert_array_equal(f["G_storage"][()], res.data["G_storage"])
         assert f["aqs/sigma"].shape == (2, 16)
 
 

@@ -21,9 +21,14 @@ def run_file(tmp_path):
     theta = 2 * np.pi * np.arange(T) / T
     diam = np.tile(np.r_[np.ones(N // 2), np.full(N // 2, 1 / 1.4)], (S, 1))
     path = tmp_path / "run.h5"
+    K, z = 2, np.zeros
     write_h5(path, {"gamma0": np.full(S, G0), "box_size": np.full(S, L), "diameters": diam,
                     "strobe_positions": strobe, "trajectory/positions": traj,
-                    "trajectory/theta": theta}, {"omega": 0.1}, kind="run")
+                    "trajectory/theta": theta, "G_storage": z(S), "G_loss": z(S),
+                    "G_storage_n": z((S, K)), "G_loss_n": z((S, K)),
+                    "fourier/R": strobe[:, -1], "fourier/a": z((S, K, N, 2)),
+                    "fourier/b": z((S, K, N, 2)), "N_cc": z(S, int), "phi": np.full(S, 0.5)},
+             {"omega": 0.1}, kind="run")
     return path, strobe[1], traj[1], theta
 
 
@@ -96,3 +101,19 @@ def test_gsd_missing_gives_clear_error(run_file, tmp_path, monkeypatch, capsys):
 def test_bad_sample(run_file, capsys):
     assert main(["export", str(run_file[0]), "--sample", "5"]) == 2
     assert "sample=5" in capsys.readouterr().err
+
+
+def test_all_samples_in_one_call(run_file, tmp_path, capsys):
+    """Without --sample every sample gets its own file, named by its index."""
+    path, strobe1, traj1, _ = run_file
+    out = tmp_path / "all.extxyz"
+    assert main(["export", str(path), "--out", str(out)]) == 0
+    for s in (0, 1):
+        fr = _read_extxyz(tmp_path / f"all.{s}.extxyz")
+        assert len(fr) == len(strobe1) + len(traj1)
+    # sample 1's first strobe frame is the one the fixture returned
+    lat, pos, _, _ = _read_extxyz(tmp_path / "all.1.extxyz")[0]
+    np.testing.assert_allclose(pos / L, np.mod(strobe1[0] / L, 1.0), atol=1e-9)
+    assert main(["export", str(path), "--sample", "0", "1", "--out",
+                 str(tmp_path / "p{sample}.extxyz")]) == 0
+    assert (tmp_path / "p0.extxyz").exists() and (tmp_path / "p1.extxyz").exists()

@@ -22,9 +22,23 @@ def _packings(S=2, N=8, seed=0):
     return Packings(rng.uniform(0, 3, (S, N, 2)), diam, np.full(S, 3.0), np.full(S, 0.5))
 
 
+def _result(S=2, N=8, K=3, C=2):
+    """A RunResult with the required datasets (arbitrary numbers; only the file matters)."""
+    from jamshear.result import RunResult
+
+    pk = _packings(S, N)
+    z = np.zeros
+    return RunResult.from_data({
+        "G_storage": np.ones(S), "G_loss": z(S), "G_storage_n": z((S, K)),
+        "G_loss_n": z((S, K)), "strobe_positions": z((S, C + 1, N, 2)),
+        "fourier/R": pk.positions, "fourier/a": z((S, K, N, 2)), "fourier/b": z((S, K, N, 2)),
+        "N_cc": z(S, np.int64), "diameters": pk.diameters, "box_size": pk.box_size,
+        "phi": pk.phi, "gamma0": np.full(S, 0.01)}, {"omega": 1.0})
+
+
 def test_every_file_kind_carries_kind_and_schema_version(tmp_path):
     write_packings(tmp_path / "p.h5", _packings(), {"z": np.zeros(2)}, {"N": 8})
-    R.write_run(tmp_path / "r.h5", {"data": {"G_storage": np.ones(2)}, "attrs": {"omega": 1.0}})
+    R.write_run(tmp_path / "r.h5", _result())
     save_checkpoint(tmp_path / "c.ckpt", {"x": np.arange(3)}, {"cycle": 1})
     for name, kind in (("p.h5", "packings"), ("r.h5", "run")):
         with h5py.File(tmp_path / name, "r") as f:

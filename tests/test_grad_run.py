@@ -58,7 +58,7 @@ def test_run_matches_engine(setup):
     res = run(pk, make_config(GAMMA0, OMEGA, samples=1, dt=DT, cycles=CYCLES), progress=False)
     g = G.storage_modulus(setup["s0"], setup["dia"], L, GAMMA0, OMEGA, 1.0, CYCLES, DT,
                           setup["pl"])
-    np.testing.assert_allclose(g, res["data"]["G_storage"][0], rtol=1e-9)
+    np.testing.assert_allclose(g, res.data["G_storage"][0], rtol=1e-9)
 
 
 def test_reverse_memory_is_bounded_by_checkpointing(setup):

@@ -35,9 +35,9 @@ def test_moduli_match_lammps_and_independent_euler(ref_run_5_cycles, reference_p
     summation order differs (≤ 1e-6 G'_1 absolute, measured ~1e-9); LAMMPS's
     deform/remap update differs at O(Δt²)-ish (≤ 1e-5 G'_1, measured ~3e-7)."""
     ref = reference_packing["ref"]["gamma0_0.01_omega_1e-2_5_cycles"]
-    d = ref_run_5_cycles["data"]
-    assert ref_run_5_cycles["attrs"]["steps_per_cycle"] == ref["n_step"]
-    assert ref_run_5_cycles["attrs"]["dt_eff"] == pytest.approx(ref["dt_eff"], rel=1e-14)
+    d = ref_run_5_cycles.data
+    assert ref_run_5_cycles.attrs["steps_per_cycle"] == ref["n_step"]
+    assert ref_run_5_cycles.attrs["dt_eff"] == pytest.approx(ref["dt_eff"], rel=1e-14)
     scale = ref["euler_fractional_SPEC_section2"]["G_storage_n"][0]
     for code, tol in [("euler_fractional_SPEC_section2", 1e-6),
                       ("LAMMPS_2025_fix_brownian_rng_none_deform_wiggle_remap_x", 1e-5)]:
@@ -53,7 +53,7 @@ def test_moduli_match_lammps_and_independent_euler(ref_run_5_cycles, reference_p
 def test_pair_split_sums_to_the_modulus(ref_run_5_cycles):
     """Per-pair first-harmonic stress of the last cycle adds up to G', G'' (spring stress
     is the whole overdamped stress), and pairs whose contact changed carry part of it."""
-    d = ref_run_5_cycles["data"]
+    d = ref_run_5_cycles.data
     np.testing.assert_allclose(d["pair_G_storage"].sum(-1), d["G_storage"], rtol=1e-11)
     np.testing.assert_allclose(d["pair_G_loss"].sum(-1), d["G_loss"], rtol=1e-11)
     changing = d["contact_toggles"] > 0
@@ -85,13 +85,13 @@ def test_analyze_reconstructed_loop_carries_the_modulus(ref_run_5_cycles, tmp_pa
 
 
 def test_schedule_identity(ref_run_5_cycles):
-    a = ref_run_5_cycles["attrs"]
+    a = ref_run_5_cycles.attrs
     assert a["dt_eff"] * a["steps_per_cycle"] * a["omega"] == pytest.approx(2 * math.pi, rel=1e-14)
     assert a["dt_eff"] <= a["dt"]
 
 
 def test_output_shapes(ref_run_5_cycles):
-    d = ref_run_5_cycles["data"]
+    d = ref_run_5_cycles.data
     S, N, K, C = 1, 256, 5, 5
     assert d["G_storage"].shape == (S,) and d["G_storage_n"].shape == (S, K)
     assert d["G_storage_cycle"].shape == (S, C)
@@ -113,7 +113,7 @@ def test_dynamics_matches_linear_response_from_rest(reference_packing):
     pk = _ref_packings(reference_packing)
     res = R.run(pk, R.make_config(1e-6, 1e-2, samples=1, cycles=3, record_cycles=0),
                 progress=False)
-    d = res["data"]
+    d = res.data
     assert d["G_storage"][0] == pytest.approx(lr["G_storage"][0], rel=1e-4)
     assert d["G_loss"][0] == pytest.approx(lr["G_loss"][0], rel=1e-3)
 
@@ -133,8 +133,8 @@ def test_batch_equals_one_by_one(small_runs):
     both, one = small_runs
     for key in ["G_storage_n", "G_loss_n", "fourier/a", "fourier/b", "fourier/R",
                 "strobe_positions", "N_cc"]:
-        joined = np.concatenate([o["data"][key] for o in one])
-        np.testing.assert_allclose(both["data"][key], joined, rtol=1e-11, atol=1e-14,
+        joined = np.concatenate([o.data[key] for o in one])
+        np.testing.assert_allclose(both.data[key], joined, rtol=1e-11, atol=1e-14,
                                    err_msg=key)
 
 
@@ -144,7 +144,7 @@ def test_accumulators_equal_posthoc_integrals(reference_packing):
     pk = _ref_packings(reference_packing)
     cfg = R.make_config(0.02, 0.5, samples=1, cycles=2, record_cycles=1,
                         record_phases=R.oscillation(0.5, 0.05, 2).steps_per_cycle)
-    d = R.run(pk, cfg, progress=False)["data"]
+    d = R.run(pk, cfg, progress=False).data
     n = d["trajectory/sigma"].shape[1]
     assert n == R.oscillation(0.5, 0.05, 2).steps_per_cycle
     np.testing.assert_allclose(np.diff(d["trajectory/theta"]), 2 * np.pi / n, rtol=1e-12)
@@ -161,7 +161,7 @@ def test_accumulators_equal_posthoc_integrals(reference_packing):
 def test_absorbing_small_and_plastic_large_amplitude(reference_packing):
     pk = _ref_packings(reference_packing, 2)
     d = R.run(pk, R.make_config([1e-3, 0.3], 0.1, samples=2, cycles=4, record_cycles=0),
-              progress=False)["data"]
+              progress=False).data
     assert bool(d["absorbing"][0]) and d["dr"][0, -1] < 1e-4
     assert not bool(d["absorbing"][1]) and d["dr"][1, -1] > 1e-3
 
@@ -172,8 +172,8 @@ def test_overflow_reallocates_instead_of_dropping(reference_packing, small_runs)
     kw = dict(cycles=2, record_phases=32, chunk_steps=100)
     tiny = R.run(pk, R.make_config(2e-3, 0.2, samples=1, **kw), progress=False, capacity=256)
     ref = small_runs[1][0]
-    assert tiny["attrs"]["pair_capacity"] > 256
-    np.testing.assert_allclose(tiny["data"]["G_storage_n"], ref["data"]["G_storage_n"],
+    assert tiny.attrs["pair_capacity"] > 256
+    np.testing.assert_allclose(tiny.data["G_storage_n"], ref.data["G_storage_n"],
                                rtol=1e-10)
 
 
@@ -183,7 +183,7 @@ def test_energy_balance_closes_at_order_dt(reference_packing):
     errs = []
     for dt in (0.05, 0.025):
         d = R.run(pk, R.make_config(0.01, 0.2, samples=1, dt=dt, cycles=2, record_cycles=0),
-                  progress=False)["data"]
+                  progress=False).data
         W, D = d["energy/work"][0, -1], d["energy/dissipated"][0, -1]
         dU = np.diff(d["energy/potential"][0])[-1]
         errs.append(abs(W - D - dU) / D)

@@ -293,8 +293,8 @@ def test_run_end_to_end_matches_linear_response(packing32):
     cfg = R.make_config(1e-6, 0.05, samples=1, cycles=3, dynamics="underdamped",
                         record_cycles=1, record_phases=16)
     res = R.run(pk, cfg, progress=False)
-    d = res["data"]
-    assert res["attrs"]["dynamics"] == "underdamped"
+    d = res.data
+    assert res.attrs["dynamics"] == "underdamped"
     G = underdamped_modulus(pk.positions[0], pk.diameters[0], float(pk.box_size[0]),
                             [0.05])[0]
     assert d["G_storage"][0] == pytest.approx(G.real, rel=LR_REL_G1)
@@ -320,7 +320,7 @@ def reference_packings(reference_packing):
 def _moduli(pk, dynamics, omega, cycles, gamma0=1e-6):
     cfg = R.make_config(gamma0, omega, samples=1, cycles=cycles, dynamics=dynamics,
                         record_cycles=0, K=3)
-    d = R.run(pk, cfg, progress=False)["data"]
+    d = R.run(pk, cfg, progress=False).data
     a = np.mean(np.linalg.norm(d["fourier/a"][0], axis=-1), axis=-1)  # a⁽ⁿ⁾, n = 1..K
     b = np.mean(np.linalg.norm(d["fourier/b"][0], axis=-1), axis=-1)
     return d["G_storage"][0], d["G_loss"][0], a, b

@@ -52,7 +52,7 @@ def run(args) -> int:
           f"(one batch of {2 * S}) ...", flush=True)
     res = R.run(both, cfg, progress=True)
     R.write_run(out / "run.h5", res)
-    d = res["data"]
+    d = res.data
     lin = _linear(pk, args.omega)
     print(f"\n{'gamma0':>8} {'G_storage':>18} {'G_loss':>18} {'absorbing':>10} {'N_cc':>6}")
     for g in gammas:

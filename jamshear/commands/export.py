@@ -1,6 +1,7 @@
 """``jamshear export``: a run file as GSD or extended XYZ frames for OVITO / VMD.
 
-Frames of one sample: the stroboscopic positions at every cycle end (γ = 0, square box),
+One file per sample (all samples unless ``--sample`` chooses), read through
+:func:`jamshear.read_run`. Frames of a sample: the stroboscopic positions at every cycle end (γ = 0, square box),
 then the sampled last recorded cycle(s) of ``trajectory/positions`` with the box tilted
 by γ = γ0 sin θ. Positions are wrapped into the sheared box B(γ) = L [[1, γ], [0, 1]]
 (r = B s with s = r̃/L mod 1; r̃ = L s is the stored non-affine position). GSD uses
@@ -19,44 +20,52 @@ import numpy as np
 def register(sub) -> argparse.ArgumentParser:
     p = sub.add_parser(
         "export", help="write a run's frames as GSD or extended XYZ (OVITO, VMD)",
-        description="Export one sample of a run file: stroboscopic frames (γ = 0) and the "
-        "sampled last-cycle trajectory with the sheared box tilt and the diameters. GSD "
-        "needs the optional `gsd` package (pip install 'jamshear[export]').",
+        description="Export the samples of a run file, one file each: stroboscopic frames "
+        "(γ = 0) and the sampled last-cycle trajectory with the sheared box tilt and the "
+        "diameters. GSD needs the optional `gsd` package (pip install 'jamshear[export]').",
     )
     p.add_argument("run", help="run file (HDF5, kind=run)")
     p.add_argument("--format", choices=("gsd", "extxyz"), default="extxyz")
-    p.add_argument("--out", default=None, help="output file (default RUN.<sample>.<ext>)")
-    p.add_argument("--sample", type=int, default=0, help="sample index (default 0)")
+    p.add_argument("--out", default=None,
+                   help="output file; with several samples '{sample}' in it is replaced by "
+                   "the index, else '.<sample>' goes before the extension "
+                   "(default RUN.<sample>.<ext>)")
+    p.add_argument("--sample", type=int, nargs="+", default=None,
+                   help="sample indices (default: all samples)")
     p.add_argument("--frames", choices=("all", "strobe", "trajectory"), default="all",
                    help="which frames (default all)")
     p.set_defaults(func=run)
     return p
 
 
-def frames(path, sample=0, which="all"):
-    """``(L, diameters (N,), [(label, gamma, positions (N, 2) in [0,L)-ish B s)])``."""
+def frames(result, sample=0, which="all"):
+    """``(L, diameters (N,), [(label, gamma, positions (N, 2) r̃)])`` of one sample of a
+    :class:`jamshear.RunResult` (or a run-file path)."""
     from jamshear.checks import ParameterError
-    from jamshear.io import open_h5
+    from jamshear.result import read_run
 
-    with open_h5(path, kind="run") as f:
-        S = f["gamma0"].shape[0]
-        if not 0 <= sample < S:
-            raise ParameterError(f"sample={sample} is outside [0, {S - 1}]")
-        L = float(f["box_size"][sample])
-        diam = np.asarray(f["diameters"][sample], float)
-        g0 = float(f["gamma0"][sample])
-        out = []
-        if which in ("all", "strobe") and "strobe_positions" in f:
-            for c, r in enumerate(np.asarray(f["strobe_positions"][sample])):
-                if np.all(np.isfinite(r)):
-                    out.append((f"cycle_end={c}", 0.0, r))
-        if which in ("all", "trajectory") and "trajectory/positions" in f:
-            th = np.asarray(f["trajectory/theta"][()])
-            for m, r in enumerate(np.asarray(f["trajectory/positions"][sample])):
-                if np.all(np.isfinite(r)):
-                    out.append((f"trajectory={m} theta={th[m]:.6f}", g0 * np.sin(th[m]), r))
+    path = None
+    if not hasattr(result, "gamma0"):
+        path, result = result, read_run(result)
+    S = result.n_samples
+    if not 0 <= sample < S:
+        raise ParameterError(f"sample={sample} is outside [0, {S - 1}]")
+    L = float(result.box_size[sample])
+    diam = np.asarray(result.diameters[sample], float)
+    g0 = float(result.gamma0[sample])
+    out = []
+    if which in ("all", "strobe"):
+        for c, r in enumerate(np.asarray(result.strobe_positions[sample])):
+            if np.all(np.isfinite(r)):
+                out.append((f"cycle_end={c}", 0.0, r))
+    if which in ("all", "trajectory") and result.trajectory_positions is not None:
+        th = np.asarray(result.trajectory_theta)
+        for m, r in enumerate(np.asarray(result.trajectory_positions[sample])):
+            if np.all(np.isfinite(r)):
+                out.append((f"trajectory={m} theta={th[m]:.6f}", g0 * np.sin(th[m]), r))
     if not out:
-        raise ParameterError(f"{path}: no frames of kind {which!r} in the file")
+        raise ParameterError(f"{path or 'result'}: no frames of kind {which!r} in sample "
+                             f"{sample}")
     return L, diam, out
 
 
@@ -113,10 +122,31 @@ def write_gsd(path, L, diam, frames_):
                 traj.append(fr)
 
 
+def out_path(run_path, out, sample, ext, several: bool) -> str:
+    """Output file of one sample (see ``--out``)."""
+    if out is None:
+        return f"{run_path}.{sample}.{ext}"
+    if "{sample}" in out:
+        return out.replace("{sample}", str(sample))
+    if not several:
+        return out
+    stem, dot, suffix = out.rpartition(".")
+    return f"{stem}.{sample}.{suffix}" if dot else f"{out}.{sample}"
+
+
 def run(args) -> int:
-    L, diam, fr = frames(args.run, args.sample, args.frames)
+    from jamshear.checks import ParameterError
+    from jamshear.result import read_run
+
+    res = read_run(args.run)
+    samples = list(range(res.n_samples)) if args.sample is None else args.sample
+    for s in samples:
+        if not 0 <= s < res.n_samples:
+            raise ParameterError(f"sample={s} is outside [0, {res.n_samples - 1}]")
     ext = "gsd" if args.format == "gsd" else "extxyz"
-    out = args.out or f"{args.run}.{args.sample}.{ext}"
-    (write_gsd if args.format == "gsd" else write_extxyz)(out, L, diam, fr)
-    print(f"wrote {len(fr)} frames of sample {args.sample} (N={len(diam)}, L={L:.4g}) to {out}")
+    for s in samples:
+        L, diam, fr = frames(res, s, args.frames)
+        out = out_path(args.run, args.out, s, ext, len(samples) > 1)
+        (write_gsd if args.format == "gsd" else write_extxyz)(out, L, diam, fr)
+        print(f"wrote {len(fr)} frames of sample {s} (N={len(diam)}, L={L:.4g}) to {out}")
     return 0

@@ -112,7 +112,7 @@ def run(args) -> int:
         os.unlink(ckpt)
     remove_stale_temporaries(ckpt)  # left only by a writer killed with SIGKILL
     remove_stale_temporaries(out)
-    d = result["data"]
+    d = result.data
     print(f"{'sample':>6} {'phi':>7} {'gamma0':>9} {'G_storage':>11} {'G_loss':>11} "
           f"{'dr':>10} {'state':>9} {'N_cc':>5}")
     for b, i in enumerate(idx):
@@ -136,7 +136,7 @@ def _run_aqs(args, out, pk, idx) -> int:
                      K=args.K, ftol=args.ftol, minimizer=args.minimizer, skin=args.skin,
                      record_cycles=args.record_cycles, progress=not args.quiet, meta=meta)
     R.write_run(out, result)
-    d = result["data"]
+    d = result.data
     print(f"AQS, {args.steps_per_cycle} strain steps per cycle: mean G' = "
           f"{np.mean(d['G_storage']):.6g}, G'' = {np.mean(d['G_loss']):.6g}, absorbing "
           f"{np.mean(d['absorbing']):.2f} over {len(idx)} samples; wrote {args.out}")
