@@ -469,6 +469,7 @@ def moduli(result):
                                   label=lab if ls == "o-" else None)
         ax[0, 1].set(xlabel="cycle $n$", ylabel="$G'$ (o), $G''$ (s) [$k$]",
                      title="(b) every cycle")
+        ax[0, 1].xaxis.set_major_locator(_plt().MaxNLocator(integer=True))
         ax[0, 1].legend(fontsize=7)
     return fig
 
@@ -493,13 +494,18 @@ def trajectory(result, sample: int = 0, particle: int | None = None):
           title=f"sample {sample} ($\\gamma_0$={float(result.gamma0[sample]):.3g}), "
                 f"particle {particle}")
     a.set_aspect("equal", adjustable="datalim")
+    a.ticklabel_format(style="sci", scilimits=(-2, 3))
+    a.xaxis.set_major_locator(_plt().MaxNLocator(5))
     a.legend(fontsize=8)
     return fig
 
 
 def lissajous(result, samples=None):
-    """Stress–strain loops σ(γ) over the recorded phases (elastic Lissajous curves),
-    one per sample (default: the first of each (φ, γ0) group); σ in k."""
+    """Stress–strain loops over the recorded phases (elastic Lissajous curves), scaled by
+    the amplitude so that loops of different γ0 compare: (σ − ⟨σ⟩)/γ0 [k] against
+    γ/γ0 = sin θ, ⟨σ⟩ the mean over the recorded phases (the residual stress of the
+    packing); the slope through the loop is G', its width G''. One per sample (default: the
+    first of each (φ, γ0) group)."""
     if result.trajectory_sigma is None or result.trajectory_sigma.shape[1] == 0:
         raise ValueError("the result has no recorded stress (record_cycles = 0)")
     if samples is None:
@@ -510,9 +516,11 @@ def lissajous(result, samples=None):
     cols = _colors(len(samples))
     for k, s in enumerate(samples):
         g = float(result.gamma0[s])
-        a.plot(g * np.sin(th), _a(result.trajectory_sigma[s]), "-", color=cols[k], lw=1.2,
+        sig = _a(result.trajectory_sigma[s])
+        a.plot(np.sin(th), (sig - sig.mean()) / g, "-", color=cols[k], lw=1.2,
                label=f"sample {s}, $\\gamma_0$={g:.3g}")
-    a.set(xlabel=r"$\gamma = \gamma_0 \sin\theta$", ylabel=r"$\sigma$ [$k$]",
+    a.set(xlabel=r"$\gamma / \gamma_0 = \sin\theta$",
+          ylabel=r"$(\sigma - \langle\sigma\rangle) / \gamma_0$ [$k$]",
           title="stress–strain loops, recorded cycles")
     a.axhline(0, color="0.7", lw=0.5)
     a.legend(fontsize=8)
@@ -526,7 +534,9 @@ def dr(result):
         raise ValueError("the result has no dr (a file without states)")
     labels = [f"sample {s}, $\\gamma_0$={float(g):.3g}" for s, g in enumerate(result.gamma0)]
     c = np.arange(1, result.dr.shape[1] + 1)
-    return dr_vs_cycles(c, result.dr, labels, float(result.attrs.get("d_c", 1e-4)))
+    fig = dr_vs_cycles(c, result.dr, labels, float(result.attrs.get("d_c", 1e-4)))
+    fig.axes[0].xaxis.set_major_locator(_plt().MaxNLocator(integer=True))
+    return fig
 
 
 def draw(result, kind: str = "moduli", **kw):

@@ -81,3 +81,71 @@ def test_kelvin_voigt_slope_line_is_proportional_to_omega():
     y = dashed.get_ydata()
     np.testing.assert_allclose(y / w, y[0] / w[0])
     np.testing.assert_allclose(y[0], 2e-3)  # through the lowest-ω point
+
+
+def _result(S=4, N=6, K=3, C=3, T=16):
+    """A synthetic RunResult: particle 2 of sample 1 moves on the ellipse
+    r̃ = R + a sin θ + b cos θ; σ = γ0 (G' sin θ + G'' cos θ)."""
+    from jamshear.result import RunResult
+
+    z = np.zeros
+    theta = 2 * np.pi * np.arange(T) / T
+    R = rng.uniform(0, 5, (S, N, 2))
+    a = z((S, K, N, 2))
+    b = z((S, K, N, 2))
+    a[1, 0, 2] = [0.3, 0.0]
+    b[1, 0, 2] = [0.0, 0.1]
+    traj = (R[:, None] + np.sin(theta)[None, :, None, None] * a[:, None, 0]
+            + (np.cos(theta)[None, :, None, None] - 1) * b[:, None, 0])
+    g0 = np.array([1e-3, 1e-3, 1e-2, 1e-2])
+    Gp, Gpp = np.array([0.1, 0.11, 0.05, 0.06]), np.array([0.02, 0.02, 0.03, 0.03])
+    Gn_c = np.repeat(np.stack([Gp, z(S), z(S)], -1)[:, None], C, 1)
+    Gppn_c = np.repeat(np.stack([Gpp, z(S), z(S)], -1)[:, None], C, 1)
+    return RunResult.from_data({
+        "G_storage": Gp, "G_loss": Gpp, "G_storage_n": Gn_c[:, -1], "G_loss_n": Gppn_c[:, -1],
+        "G_storage_cycle": Gn_c[..., 0], "G_loss_cycle": Gppn_c[..., 0],
+        "strobe_positions": np.repeat(R[:, None], C + 1, 1), "fourier/R": R, "fourier/a": a,
+        "fourier/b": b, "N_cc": z(S, int), "diameters": np.ones((S, N)),
+        "box_size": np.full(S, 5.0), "phi": np.full(S, 0.87), "gamma0": g0,
+        "dr": np.array([[1e-3, 1e-6, 1e-7]] * S), "absorbing": np.array([1, 1, 0, 0], bool),
+        "trajectory/positions": traj, "trajectory/theta": theta,
+        "trajectory/sigma": g0[:, None] * (Gp[:, None] * np.sin(theta) + Gpp[:, None]
+                                           * np.cos(theta)),
+    }, {"omega": 0.1, "record_cycles": 1, "d_c": 1e-4, "cycles": C})
+
+
+def test_figures_from_a_run_result_draw_the_result():
+    res = _result()
+    fig = PL.moduli(res)
+    # panel (a): two groups (γ0 = 1e-3, 1e-2); G' means are the group means
+    ys = sorted(np.concatenate([ln.get_ydata() for ln in fig.axes[0].lines]))
+    for m in (0.105, 0.055, 0.02, 0.03):
+        assert np.isclose(ys, m).any(), m
+    _check(fig, 2)
+    fig = PL.trajectory(res, sample=1)  # default particle: largest |a^(1)| = particle 2
+    x, y = fig.axes[0].lines[0].get_data()
+    np.testing.assert_allclose([x.min(), x.max(), y.min(), y.max()],
+                               [-0.3, 0.3, -0.2, 0.0], atol=1e-12)
+    _check(fig)
+    fig = PL.lissajous(res)
+    x, y = fig.axes[0].lines[0].get_data()  # sample 0: σ/γ0 = G' sin θ + G'' cos θ
+    np.testing.assert_allclose(x, np.sin(res.trajectory_theta))
+    np.testing.assert_allclose(y, 0.1 * x + 0.02 * np.cos(res.trajectory_theta), atol=1e-14)
+    _check(fig)
+    _check(PL.dr(res))
+    with pytest.raises(Exception, match="kind"):
+        PL.draw(res, "nope")
+
+
+def test_plot_command_writes_a_png(tmp_path, capsys):
+    from jamshear.cli import main
+    from jamshear.runfile import write_run
+
+    write_run(tmp_path / "r.h5", _result())
+    for kind in PL.KINDS:
+        out = tmp_path / f"{kind}.png"
+        assert main(["plot", str(tmp_path / "r.h5"), "--kind", kind, "--out", str(out)]) == 0
+        assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert main(["plot", str(tmp_path / "r.h5"), "--kind", "trajectory", "--sample", "9",
+                 "--out", str(tmp_path / "x.png")]) == 2
+    assert "--sample" in capsys.readouterr().err

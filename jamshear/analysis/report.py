@@ -217,16 +217,24 @@ def yield_rows(rows) -> list[dict]:
     return out
 
 
-def _pm(r, col, digits=4):
+def _pm(r, col):
+    """``mean±SE`` with the SE to two significant digits and the mean to the same decimal
+    place (4 significant digits when the SE is 0, one sample); ``n/a`` without samples."""
     m, se = r[col], r[col + "_se"]
-    if math.isnan(m):
-        return "nan"
-    return f"{m:.{digits}g}±{se:.2g}"
+    if not math.isfinite(m):
+        return "n/a"
+    if not (math.isfinite(se) and se > 0):
+        return f"{m:.4g}±0"
+    d = 1 - math.floor(math.log10(se))
+    if d > 8 or abs(m) >= 1e6:
+        return f"{m:.3e}±{se:.1e}"
+    d = max(d, 0)
+    return f"{m:.{d}f}±{se:.{d}f}"
 
 
 def format_table(rows, yields) -> str:
-    """Fixed-width table: a header, a units line, one row per group, the yield lines
-    and a legend of the columns."""
+    """Fixed-width table: a header, a units line, one row per group (each ``mean±SE``
+    rounded to the precision of its standard error), the yield lines and a legend."""
     w = {"phi": 7, "gamma0": 9, "omega": 8, "samples": 3, "fraction_absorbing": 11}
     width = 17
     head = [f"{h:>{w.get(c, width)}}" for c, h, _, _ in LEGEND]
@@ -238,14 +246,14 @@ def format_table(rows, yields) -> str:
         for c in ("G_storage", "G_loss", "G_T", "Gpp_T", "hh_ratio"):
             cells.append(f"{_pm(r, c):>{width}}")
         cells.append(f"{r['fraction_absorbing']:.2f}±{r['fraction_absorbing_se']:.2f}"
-                     .rjust(11))
+                     .rjust(w["fraction_absorbing"]))
         cells.append(f"{_pm(r, 'N_cc'):>{width}}")
         lines.append(" ".join(cells))
     for y in yields:
         lines.append(f"yield (phi={y['phi']:.4f}, omega={y['omega']:.3g}): {y['text']}")
-    lines.append("legend: " + "; ".join(f"{h} [{u}] {m}" for _, h, u, m in LEGEND[4:]))
-    lines.append("units: k spring constant, d0 large-disk diameter, tau0 = zeta/k; "
-                 "± is one standard error over the samples of the group")
+    lines.append("legend: (± is one standard error over the samples of the group; units: "
+                 "k spring constant, d0 large-disk diameter, tau0 = zeta/k)")
+    lines.extend(f"  {h:<10} [{u}] {m}" for _, h, u, m in LEGEND[3:])
     return "\n".join(lines)
 
 

@@ -55,8 +55,10 @@ def run(args) -> int:
     import sys
 
     from jamshear.analysis.report import analyze, write_analysis, write_in_place
-    from jamshear.checks import ParameterError
+    from jamshear.checks import ParameterError, check_range
 
+    if args.d_c is not None:
+        check_range("--d-c", args.d_c, 0.0, None, lo_open=True)
     if args.out and len(args.runs) > 1:
         raise ParameterError("--out takes one run file; without it each analysis goes to "
                              "RUN.analysis.h5 next to its run file")
