@@ -23,7 +23,7 @@ cutoff ``r_list``) and checks its pair set against ours at the same single radiu
 
 ``--run-cycle K`` tiles the reference N = 256 packing (tests' ``reference_packing``; force
 balanced, so its K x K tiling is too) to 256 K² disks and runs one cycle at ω = 0.1,
-Δt = 0.05 (1257 steps) through ``jamshear.run.run``, reporting wall time and peak RSS.
+Δt = 0.05 (1257 steps) through ``jamshear.run``, reporting wall time and peak RSS.
 """
 
 from __future__ import annotations
@@ -141,7 +141,7 @@ def run_cycle(k: int) -> dict:
     import jax
     import numpy as np
     jax.config.update("jax_enable_x64", True)
-    from jamshear import run as R
+    from jamshear import oscillatory as R
     from jamshear.io import Packings
 
     ref = np.load(REFERENCE)
@@ -158,7 +158,7 @@ def run_cycle(k: int) -> dict:
     wall = time.perf_counter() - t
     return {"n": int(r.shape[0]), "wall_s": wall, "steps": 1257,
             "rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20,
-            "keys": sorted(res["data"])[:3]}
+            "keys": sorted(res.data)[:3]}
 
 
 def _sub(args: list[str]) -> dict:

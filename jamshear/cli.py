@@ -24,6 +24,7 @@ COMMANDS = (
     "analyze",
     "reproduce",
     "export",
+    "plot",
 )
 
 
@@ -107,7 +108,7 @@ def main(argv=None) -> int:
             raise
         return fail(f"error: {e}", EXIT_IO)
     except Exception as e:
-        from jamshear.run import Interrupted, RunFault
+        from jamshear.oscillatory import Interrupted, RunFault
 
         if args.debug or not isinstance(e, (Interrupted, RunFault)):
             raise

@@ -223,11 +223,11 @@ def test_pair_keys_need_int64_beyond_46340():
 
 
 def test_run_identical_with_dense_and_cell_lists(reference_packing, monkeypatch):
-    """A short jamshear.run.run (1 cycle at ω = 1, γ0 = 0.4: the strain swing alone,
+    """A short jamshear.run (1 cycle at ω = 1, γ0 = 0.4: the strain swing alone,
     |Δγ| r_cut > skin, forces rebuilds inside the loop): the time loop builds through
     ListParams.build -> pairs.build_fn(method="auto"), so DENSE_MAX_N picks the search;
     both runs give the same numbers."""
-    from jamshear import run as R
+    from jamshear import oscillatory as R
     from jamshear.io import Packings
 
     ref = reference_packing
@@ -238,7 +238,7 @@ def test_run_identical_with_dense_and_cell_lists(reference_packing, monkeypatch)
     for threshold in (10**9, 0):  # dense everywhere, then cells everywhere
         monkeypatch.setattr(P, "DENSE_MAX_N", threshold)
         jax.clear_caches()  # the jitted chunk must be traced again with the new choice
-        out[threshold] = R.run(pk, cfg, progress=False, check_dt=False)["data"]
+        out[threshold] = R.run(pk, cfg, progress=False, check_dt=False).data
     jax.clear_caches()
     a, b = out[10**9], out[0]
     assert a.keys() == b.keys()

@@ -16,11 +16,7 @@ BLOCK = re.compile(r"^```python[ \t]*\n(.*?)^```[ \t]*$", re.M | re.S)
 
 # (file, block index) -> why the block is expected to fail for now. The block and the
 # ones after it in that file are not run: remove the entry as soon as the block is fixed.
-XFAIL = {
-    ("README.md", 0): "README's Python example is being rewritten against the new public "
-                      "API (issue 14 item 1, another branch); today `jamshear.run` is "
-                      "shadowed by the submodule jamshear/run.py",
-}
+XFAIL: dict[tuple[str, int], str] = {}
 
 
 def blocks(path: Path) -> list[str]:

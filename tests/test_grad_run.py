@@ -1,7 +1,7 @@
 """Gradients through a short oscillatory run and through the relaxation (jamshear.grad).
 
 References: central finite differences of the same function (run), the engine
-jamshear.run.run (same Euler scheme with list rebuilds), the independent static
+jamshear.oscillatory.run (same Euler scheme with list rebuilds), the independent static
 modulus of tests/data/reference, and the compiled memory of the reverse pass.
 """
 
@@ -49,7 +49,7 @@ def test_run_gradient_matches_finite_differences(setup):
 
 def test_run_matches_engine(setup):
     from jamshear.io import Packings
-    from jamshear.run import make_config, run
+    from jamshear.oscillatory import make_config, run
 
     ref = setup["ref"]
     L = setup["L"]
@@ -58,7 +58,7 @@ def test_run_matches_engine(setup):
     res = run(pk, make_config(GAMMA0, OMEGA, samples=1, dt=DT, cycles=CYCLES), progress=False)
     g = G.storage_modulus(setup["s0"], setup["dia"], L, GAMMA0, OMEGA, 1.0, CYCLES, DT,
                           setup["pl"])
-    np.testing.assert_allclose(g, res["data"]["G_storage"][0], rtol=1e-9)
+    np.testing.assert_allclose(g, res.data["G_storage"][0], rtol=1e-9)
 
 
 def test_reverse_memory_is_bounded_by_checkpointing(setup):

@@ -259,7 +259,7 @@ def _select(pk, recipe: Recipe, job: Job, samples_per_phi: int):
 
 def run_job(job: Job, recipe: Recipe, pk_all, samples_per_phi: int, out: Path, log=print):
     """Run (or resume) one job and write ``out/runs/<name>.h5``; returns wall seconds."""
-    from jamshear import run as R
+    from jamshear import oscillatory as R
     from jamshear.io import packing_hash
 
     pk, g0 = _select(pk_all, recipe, job, samples_per_phi)
@@ -286,8 +286,8 @@ def run_job(job: Job, recipe: Recipe, pk_all, samples_per_phi: int, out: Path, l
             log(f"  checkpoint {ckpt.name} does not match: starting afresh")
             ckpt.unlink()
             res = R.run(pk, cfg, checkpoint=ckpt, progress=False, meta=meta)
-    res["attrs"]["wall_seconds"] = time.time() - t0
-    res["attrs"]["packings_hash"] = packing_hash(pk_all)
+    res.attrs["wall_seconds"] = time.time() - t0
+    res.attrs["packings_hash"] = packing_hash(pk_all)
     R.write_run(path, res)
     if ckpt.exists():
         os.unlink(ckpt)
