@@ -6,6 +6,16 @@ Each subcommand lives in ``jamshear/commands/<name>.py`` with ``register(subpars
 one-line message and exit with status 2; a refused read/write (full disk) exits 1, a run
 that blew up exits 3, SIGINT/SIGTERM exit 128 + the signal number, always with one line
 and no traceback; ``--debug`` shows the traceback instead (docs/robustness.md).
+
+Process settings (:func:`apply_process_settings`; README "Command line"): when ``jamshear``
+is the program (``main()`` without ``argv``: the console script), ``run``, ``sweep``,
+``reproduce`` and ``demo`` split the CPU into one single-threaded JAX device per core
+(``--cpu-devices N`` or ``JAMSHEAR_CPU_DEVICES=N`` to choose), and every command uses
+JAX's persistent compilation cache in ``$JAMSHEAR_CACHE_DIR`` (default
+``$XDG_CACHE_HOME/jamshear/jax``, i.e. ``~/.cache/jamshear/jax``; ``--no-cache`` or
+``JAMSHEAR_NO_CACHE=1`` switch it off). ``main(argv)`` called from Python (tests, scripts)
+leaves the calling process's JAX alone unless these are asked for explicitly: it may
+already run JAX with its own devices.
 """
 
 from __future__ import annotations
@@ -40,18 +50,35 @@ def build_parser() -> argparse.ArgumentParser:
     from jamshear import __version__
 
     parser.add_argument("--version", action="version", version=f"jamshear {__version__}")
-    parser.add_argument(
-        "--cpu-devices", type=int, default=None, metavar="N",
-        help="split the CPU into N JAX devices of one thread each, e.g. one per core "
-        "(batches are sharded over devices, results are identical); sets XLA_FLAGS="
-        "'--xla_force_host_platform_device_count=N --xla_cpu_multi_thread_eigen=false "
-        "intra_op_parallelism_threads=1' before JAX starts. Default: JAX's own (one "
-        "multi-threaded CPU device)")
+    _add_process_options(parser, None)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name in COMMANDS:
-        importlib.import_module(f"jamshear.commands.{name}").register(sub)
+        p = importlib.import_module(f"jamshear.commands.{name}").register(sub)
+        # the same options after the command (`jamshear run ... --cpu-devices 2`); a value
+        # given there wins over one given before it
+        _add_process_options(p, argparse.SUPPRESS)
     return parser
+
+
+# commands that shard a batch of samples over devices: all cores by default on a CPU
+MULTI_DEVICE = ("run", "sweep", "reproduce", "demo")
+
+
+def _add_process_options(p, default) -> None:
+    g = p.add_argument_group("process settings (before or after the command)")
+    g.add_argument(
+        "--cpu-devices", type=int, default=default, metavar="N",
+        help="split the CPU into N JAX devices of one thread each (batches are sharded "
+        "over devices; results agree to round-off). Default for run, sweep, reproduce "
+        "and demo: one per core available to this process (or $JAMSHEAR_CPU_DEVICES); "
+        "sets XLA_FLAGS='--xla_force_host_platform_device_count=N "
+        "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1' before JAX "
+        "starts. A GPU, when present, is used as before")
+    g.add_argument(
+        "--no-cache", action="store_true", default=default,
+        help="do not use the persistent compilation cache ($JAMSHEAR_CACHE_DIR, default "
+        "~/.cache/jamshear/jax; also JAMSHEAR_NO_CACHE=1)")
 
 
 EXIT_USAGE = 2  # bad parameters or input files (also argparse's own errors)
@@ -71,6 +98,7 @@ def main(argv=None) -> int:
     import signal
 
     parser = build_parser()
+    program = argv is None  # the console script: jamshear is this process
     args = parser.parse_args(argv)
     from jamshear.checks import ParameterError
     from jamshear.io import FileFormatError
@@ -85,13 +113,16 @@ def main(argv=None) -> int:
     except ValueError:  # not the main thread
         old_term = None
     try:
-        if args.cpu_devices is not None:
-            _cpu_devices(args.cpu_devices)
+        settings = apply_process_settings(args, program)
         import jax
 
         # The command line is an application: it asks for float64 explicitly here,
         # never as a side effect of importing the library.
         jax.config.update("jax_enable_x64", True)
+        from jamshear import io
+
+        io.set_provenance(command=_command_line(argv))
+        del settings
         return int(args.func(args) or 0)
     except (ParameterError, FileFormatError) as e:
         if args.debug:
@@ -120,9 +151,103 @@ def main(argv=None) -> int:
             signal.signal(signal.SIGTERM, old_term)
 
 
-def _cpu_devices(n: int) -> None:
-    """Ask XLA for ``n`` host (CPU) devices; refuse when JAX already runs with another
-    count in this process or ``XLA_FLAGS`` asks for a different one."""
+def _command_line(argv) -> str:
+    """The command as typed (``jamshear run ...``), recorded in every file written."""
+    import shlex
+
+    return shlex.join(["jamshear", *(sys.argv[1:] if argv is None else map(str, argv))])
+
+
+def _jax_started() -> bool:
+    """Whether JAX's backends (and so its device count) are fixed in this process."""
+    if "jax" not in sys.modules:
+        return False
+    try:
+        from jax._src import xla_bridge
+
+        return bool(xla_bridge.backends_are_initialized())
+    except (ImportError, AttributeError):  # another JAX: assume started once imported
+        return True
+
+
+def cache_dir():
+    """Where the command line keeps JAX's persistent compilation cache:
+    ``$JAMSHEAR_CACHE_DIR``, else ``$XDG_CACHE_HOME/jamshear/jax`` (``~/.cache/...``)."""
+    import os
+    from pathlib import Path
+
+    if os.environ.get("JAMSHEAR_CACHE_DIR"):
+        return Path(os.environ["JAMSHEAR_CACHE_DIR"]).expanduser()
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base).expanduser() / "jamshear" / "jax"
+
+
+def _truthy(name: str) -> bool:
+    import os
+
+    return os.environ.get(name, "").strip().lower() not in ("", "0", "false", "no", "off")
+
+
+def apply_process_settings(args, program: bool) -> dict:
+    """Devices and compilation cache for this command, before JAX starts (module
+    docstring). Returns what was set, for the files' provenance attributes."""
+    import os
+
+    from jamshear.checks import ParameterError
+
+    out = {}
+    n, explicit = args.cpu_devices, args.cpu_devices is not None
+    if n is None and os.environ.get("JAMSHEAR_CPU_DEVICES", "").strip():
+        text = os.environ["JAMSHEAR_CPU_DEVICES"].strip()
+        try:
+            n, explicit = int(text), True
+        except ValueError:
+            raise ParameterError(f"JAMSHEAR_CPU_DEVICES={text!r} is not an integer "
+                                 "number of devices ≥ 1") from None
+    if n is None and program and args.command in MULTI_DEVICE:
+        if "--xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
+            n = _cores()
+    if n is not None:
+        _cpu_devices(n, explicit)
+    if program or os.environ.get("JAMSHEAR_CACHE_DIR"):
+        if not (args.no_cache or _truthy("JAMSHEAR_NO_CACHE")):
+            out["compilation_cache"] = _compilation_cache()
+    return out
+
+
+def _cores() -> int:
+    import os
+
+    try:
+        return len(os.sched_getaffinity(0))  # what this process may use (taskset, cgroups)
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def _compilation_cache():
+    """Switch on JAX's persistent compilation cache (every compilation, however short:
+    a run compiles a few hundred small functions). Returns the directory, or None when
+    JAX's own ``jax_compilation_cache_dir`` was already set (then that one is used)."""
+    import jax
+
+    if jax.config.jax_compilation_cache_dir:
+        return str(jax.config.jax_compilation_cache_dir)
+    d = cache_dir()
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+    except OSError as e:  # a read-only home must not stop a run
+        print(f"jamshear: no compilation cache ({d}: {e.strerror or e})", file=sys.stderr)
+        return None
+    jax.config.update("jax_compilation_cache_dir", str(d))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    return str(d)
+
+
+def _cpu_devices(n: int, explicit: bool = True) -> None:
+    """Ask XLA for ``n`` host (CPU) devices of one thread each. Explicit requests are
+    refused when JAX already runs with another count in this process or ``XLA_FLAGS``
+    asks for a different one; the default (one per core) then leaves JAX as it is."""
     import os
     import re
 
@@ -133,25 +258,29 @@ def _cpu_devices(n: int) -> None:
     flags = os.environ.get("XLA_FLAGS", "")
     m = re.search(flag + r"=(\d+)", flags)
     if m and int(m.group(1)) != n:
+        if not explicit:
+            return
         raise ParameterError(f"cpu_devices={n} conflicts with XLA_FLAGS ({m.group(0)})")
+    if _jax_started():
+        import jax
+
+        got = len(jax.devices("cpu"))
+        if got != n and explicit:
+            raise ParameterError(
+                f"cpu_devices={n}: JAX already started with {got} CPU device(s) in this "
+                "process; give the option to a fresh jamshear process")
+        if got != n:
+            print(f"jamshear: JAX already runs with {got} CPU device(s) in this process; "
+                  f"using them (not one per core)", file=sys.stderr)
+        return
     if not m:  # the device count must come before other flags (XLA drops it otherwise);
         # one thread per device: the pair pass is scatter-bound and XLA's intra-op thread
         # pool only adds contention (benchmarks/README.md)
         one = ("--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
                if "intra_op_parallelism_threads" not in flags else "")
         os.environ["XLA_FLAGS"] = " ".join(x for x in (f"{flag}={n}", flags, one) if x)
-    import jax
-
-    got = len(jax.devices("cpu"))
-    if got != n:
-        if not m:  # leave the environment of this process as it was
-            if flags:
-                os.environ["XLA_FLAGS"] = flags
-            else:
-                del os.environ["XLA_FLAGS"]
-        raise ParameterError(
-            f"cpu_devices={n}: JAX already started with {got} CPU device(s) in this "
-            "process; give the option to a fresh jamshear process")
+    # JAX reads XLA_FLAGS when it starts its backends (later, and not before
+    # jax.distributed.initialize in `sweep --distributed`)
 
 
 def _signal_in(message: str):

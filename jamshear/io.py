@@ -77,6 +77,95 @@ def stale_temporaries(path) -> list[Path]:
     return sorted(path.parent.glob(f".{path.name}.*.tmp"))
 
 
+_PROVENANCE: dict[str, Any] = {}
+
+
+def set_provenance(**attrs) -> None:
+    """Attributes recorded in every file written from now on in this process (the
+    command line sets ``command``, the command as typed; docs/file-format.md)."""
+    _PROVENANCE.update(attrs)
+
+
+def provenance() -> dict[str, Any]:
+    """What every file records about its making: ``jax_version`` and ``device_kind``
+    (e.g. ``cpu``, ``NVIDIA H100 80GB HBM3``) once JAX runs in this process, and the
+    attributes of :func:`set_provenance`. Never starts JAX itself."""
+    import sys
+
+    out = dict(_PROVENANCE)
+    jax = sys.modules.get("jax")
+    if jax is not None:
+        out["jax_version"] = jax.__version__
+        with contextlib.suppress(Exception):
+            from jax._src import xla_bridge
+
+            if xla_bridge.backends_are_initialized():
+                out["device_kind"] = jax.devices()[0].device_kind
+    return out
+
+
+# ---------------------------------------------------------------- output locks
+
+
+class OutputBusy(FileFormatError):
+    """Another live process is writing this output (its lock file names the PID)."""
+
+
+def lock_path(path) -> Path:
+    """The lock file beside ``path``: ``NAME.lock`` in the same directory."""
+    path = Path(path)
+    return path.parent / f"{path.name}.lock"
+
+
+@contextlib.contextmanager
+def output_lock(path, option: str = "--out"):
+    """Hold an exclusive lock on ``path`` while a process writes it.
+
+    The lock is ``fcntl.flock`` on :func:`lock_path` (the file holds the owner's PID, for
+    the message): the kernel releases it when the owner exits, however it exits, so the
+    lock of a dead process (SIGKILL, crash) is taken over at once. Raises
+    :class:`OutputBusy` naming the file and the PID when another live process holds it.
+    The lock file is removed on release. On systems without ``fcntl`` this does nothing.
+    """
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        yield
+        return
+    lp = lock_path(path)
+    lp.parent.mkdir(parents=True, exist_ok=True)
+    while True:
+        fd = os.open(lp, os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            pid = ""
+            with contextlib.suppress(OSError, ValueError, IndexError):
+                pid = os.pread(fd, 32, 0).decode().split()[0]
+            os.close(fd)
+            owner = f"process {pid}" if pid else "another process"
+            raise OutputBusy(
+                f"{option}={str(path)!r} is being written by {owner} (lock "
+                f"{str(lp)!r}); wait for it to finish or choose another {option}") from None
+        # the file may have been unlinked by its previous owner between open and flock
+        try:
+            same = os.fstat(fd).st_ino == os.stat(lp).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        os.close(fd)
+    try:
+        with contextlib.suppress(OSError):  # the PID is for messages only (full disk)
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        yield
+    finally:
+        with contextlib.suppress(OSError):
+            os.unlink(lp)
+        os.close(fd)  # releases the lock
+
+
 def _set_attrs(obj, attrs: dict[str, Any]) -> None:
     for key, val in attrs.items():
         if val is None:
@@ -112,7 +201,7 @@ def write_h5(
             f.attrs["kind"] = kind
             f.attrs["schema_version"] = SCHEMA_VERSION
             f.attrs["jamshear_version"] = _version()
-            _set_attrs(f, attrs)
+            _set_attrs(f, {**provenance(), **attrs})
             for name, arr in arrays.items():
                 checked = in_memory and arr.ndim > 0 and arr.size > 0 and arr.dtype.kind in "biuf"
                 ds = f.create_dataset(name, data=arr, fletcher32=checked)
@@ -276,7 +365,8 @@ def save_checkpoint(path, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -
     """Atomically write a checkpoint (``.npz`` of arrays plus a JSON ``meta`` entry that
     also carries ``kind="checkpoint"`` and ``schema_version``, checked on loading)."""
     payload = {k: np.asarray(v) for k, v in arrays.items()}
-    meta = {**meta, "kind": CHECKPOINT_KIND, "schema_version": SCHEMA_VERSION}
+    meta = {**provenance(), **meta, "kind": CHECKPOINT_KIND,
+            "schema_version": SCHEMA_VERSION}
     payload["__meta__"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as f:

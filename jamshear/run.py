@@ -58,7 +58,11 @@ def make_config(gamma0, omega, *, samples: int, dt=0.05, cycles=20, K=5, record_
                 record_phases=None, m_max=4, d_c=1e-4, skin=0.3, chunk_steps=0, k=1.0,
                 zeta=1.0, dynamics="overdamped", mass=1.0, eta=None) -> RunConfig:
     """Validate run parameters; ``gamma0`` is a scalar or one value per sample."""
-    g = np.broadcast_to(np.asarray(gamma0, np.float64), (samples,))
+    g = np.asarray(gamma0, np.float64)
+    if g.ndim > 1 or (g.ndim == 1 and g.size not in (1, samples)):
+        raise ParameterError(f"gamma0 has {g.size} values for samples={samples}: give one "
+                             f"amplitude, or one per sample ({samples})")
+    g = np.broadcast_to(g, (samples,))
     check_gamma0(g)
     osc = oscillation(omega, dt, cycles)
     check_range("K", K, 1, 64, integer=True)
@@ -332,7 +336,7 @@ def check_time_step(pk: Packings, dt: float, k: float, zeta: float, skin: float,
 def run(packings: Packings, config: RunConfig, *, checkpoint: str | Path | None = None,
         resume: bool = False, checkpoint_interval: float = 300.0, progress: bool = True,
         check_dt: bool = True, meta: dict | None = None,
-        capacity: int | None = None, devices=None) -> dict[str, Any]:
+        capacity: int | None = None, devices=None, hook=None) -> dict[str, Any]:
     """Run the oscillatory protocol on a batch of packings.
 
     Args:
@@ -348,6 +352,19 @@ def run(packings: Packings, config: RunConfig, *, checkpoint: str | Path | None 
       devices: devices to shard the sample axis over (default: all local devices);
         the batch is padded with copies of its last sample to a multiple of their
         number and the padding is dropped from the results.
+      hook: optional observer of the run (the command line's GSD dump and log lines;
+        it never changes the numbers). Any of three methods, each optional:
+        ``hook.frame_offsets(cycle)`` → step offsets ``0 ≤ o < n_step`` within cycle
+        ``cycle`` (0-based) whose state ``hook.frame(cycle, offset, s, L, gamma)``
+        receives (``s`` (S, N, 2) unwrapped fractional coordinates, ``L`` (S,), ``gamma``
+        (S,) the strain then, γ0 sin(2π o/n_step)); offset 0 of cycle c is the end of
+        cycle c − 1, and ``cycle = cycles`` (offset 0) the end of the run. Frames are
+        passed before any checkpoint that follows them and never again after a resume,
+        so a hook that keeps frames up to the checkpoint's step stays consistent.
+        ``hook.cycle_end(cycle, info)`` after cycle ``cycle`` (1-based count of finished
+        cycles): ``info`` holds ``G_storage``, ``G_loss`` (S,) of that cycle [k], ``dr``
+        (S,) the mean displacement since the previous cycle end [d0] and ``contacts``
+        (S,) the number of contacts.
     Returns:
       dict of result arrays and attributes (see docs/file-format.md, "Run file").
     """
@@ -365,7 +382,8 @@ def run(packings: Packings, config: RunConfig, *, checkpoint: str | Path | None 
         config = config._replace(gamma0=tuple(np.asarray(config.gamma0)[idx].tolist()))
     result = _run(packings, config, checkpoint=checkpoint, resume=resume,
                   checkpoint_interval=checkpoint_interval, progress=progress,
-                  check_dt=check_dt, meta=meta, capacity=capacity, mesh=mesh, phash=phash)
+                  check_dt=check_dt, meta=meta, capacity=capacity, mesh=mesh, phash=phash,
+                  hook=_Unpadded(hook, S) if hook is not None else None)
     if pad:
         result["data"] = {k: (v if k in _SHARED_KEYS else v[:S])
                           for k, v in result["data"].items()}
@@ -377,8 +395,33 @@ def run(packings: Packings, config: RunConfig, *, checkpoint: str | Path | None 
 _SHARED_KEYS = {"trajectory/theta"}  # datasets without a sample axis
 
 
+class _Unpadded:
+    """A run hook that sees only the first ``S`` samples (not the device padding)."""
+
+    def __init__(self, hook, S):
+        self.hook, self.S = hook, S
+
+    def frame_offsets(self, cycle):
+        f = getattr(self.hook, "frame_offsets", None)
+        return set(f(cycle)) if f is not None and hasattr(self.hook, "frame") else set()
+
+    def frame(self, cycle, offset, s, L, gamma):
+        s, L, gamma = jax.device_get((s, L, gamma))
+        self.hook.frame(cycle, offset, np.asarray(s)[:self.S], np.asarray(L)[:self.S],
+                        np.asarray(gamma)[:self.S])
+
+    def cycle_end(self, cycle, info):
+        if hasattr(self.hook, "cycle_end"):
+            self.hook.cycle_end(cycle, {k: np.asarray(v)[:self.S] for k, v in info.items()})
+
+    def frame_at(self, cycle, offset, state, system, n_step):
+        if offset in self.frame_offsets(cycle):
+            gamma = system.gamma0 * np.sin(2 * np.pi * offset / n_step)
+            self.frame(cycle, offset, state.s, system.L, gamma)
+
+
 def _run(packings: Packings, config: RunConfig, *, checkpoint, resume, checkpoint_interval,
-         progress, check_dt, meta, capacity, mesh, phash):
+         progress, check_dt, meta, capacity, mesh, phash, hook=None):
     S, N = packings.n_samples, packings.n_particles
     osc: Oscillation = oscillation(config.omega, config.dt, config.cycles)
     n_step, dt_eff, K = osc.steps_per_cycle, osc.dt_eff, config.K
@@ -425,6 +468,8 @@ def _run(packings: Packings, config: RunConfig, *, checkpoint, resume, checkpoin
         tracker.potential[:, 0] = np.asarray(_energy_jit(state, system))
         tracker.kinetic[:, 0] = 0.0  # every run starts from rest
         cycle, offset = 0, 0
+        if hook is not None:
+            hook.frame_at(0, 0, state, system, n_step)
 
     chunks: dict[tuple, Any] = {}
 
@@ -481,7 +526,10 @@ def _run(packings: Packings, config: RunConfig, *, checkpoint, resume, checkpoin
                     acc = A.start_measurement(acc, system.L[:, None, None] * state.s, contact)
             if record and offset == 0:
                 _record(tracker, state, system, n_step, config, observe, cycle - rec_first, 0)
-            for end in _boundaries(n_step, chunk, record, rec_phases):
+            ends = _boundaries(n_step, chunk, record, rec_phases)
+            if hook is not None:  # stop where the hook wants a frame
+                ends = sorted(set(ends) | {o for o in hook.frame_offsets(cycle) if o > 0})
+            for end in ends:
                 if end <= offset:
                     continue
                 before = (state, acc)
@@ -509,6 +557,9 @@ def _run(packings: Packings, config: RunConfig, *, checkpoint, resume, checkpoin
                 if record and offset < n_step and offset in set(rec_off.tolist()):
                     m = int(np.nonzero(rec_off == offset)[0][0])
                     _record(tracker, state, system, n_step, config, observe, cycle - rec_first, m)
+                if hook is not None:  # a cycle's end is offset 0 of the next cycle
+                    hook.frame_at(*((cycle, offset) if offset < n_step else (cycle + 1, 0)),
+                                  state, system, n_step)
                 if stop["signal"] is not None:
                     save(cycle, offset)
                     raise Interrupted(f"stopped by signal {stop['signal']} in cycle "
@@ -535,6 +586,13 @@ def _run(packings: Packings, config: RunConfig, *, checkpoint, resume, checkpoin
                                    prev_contact=contact)
             else:
                 acc = A.reset_stress(acc)
+            if hook is not None:
+                contact = observe(state)[1]
+                hook.cycle_end(cycle + 1, {
+                    "G_storage": Gn[:, 0], "G_loss": Gppn[:, 0], "contacts":
+                    jnp.sum(contact, axis=-1), "dr": np.mean(np.linalg.norm(
+                        tracker.strobe[:, cycle + 1] - tracker.strobe[:, cycle], axis=-1),
+                        axis=-1)})
             cycle, offset = cycle + 1, 0
             if bar is not None:
                 bar.set_description(f"cycles {cycle}/{config.cycles}")

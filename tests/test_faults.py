@@ -58,7 +58,9 @@ def assert_same_run(a, b):
             if np.asarray(x).tobytes() != np.asarray(y).tobytes():
                 differ.append(n)
         assert differ == [], f"datasets differ: {differ}"
-        assert {k: str(v) for k, v in fa.attrs.items()} == {k: str(v) for k, v in fb.attrs.items()}
+        # every attribute but the command line, which a resumed run records as typed
+        assert ({k: str(v) for k, v in fa.attrs.items() if k != "command"}
+                == {k: str(v) for k, v in fb.attrs.items() if k != "command"})
     return len(names)
 
 
@@ -335,7 +337,7 @@ def test_full_disk_on_output_keeps_previous_file_and_checkpoint(
     write_h5(out, {"G_storage": np.arange(3.0)}, {}, kind="run")
     previous = out.read_bytes()
     ckpt = tmp_path / "run.ckpt"
-    rc, err = _run(packings, out, capsys, "--checkpoint", str(ckpt))
+    rc, err = _run(packings, out, capsys, "--checkpoint", str(ckpt), "--overwrite")
     assert rc == 1, err
     assert "No space left on device" in err and "Traceback" not in err, err
     assert out.read_bytes() == previous
