@@ -492,3 +492,74 @@ def test_signal_to_process_checkpoints_and_resume_is_bit_identical(
     _, err = p.communicate(timeout=600)
     assert p.returncode == 0, err
     assert_same_run(out, proc_baseline["out"])
+
+
+# ------------------------------------------------------------- GSD frames across a resume
+
+
+def _frames(stem):
+    """Every frame of every sample file ``stem.s*.gsd`` as comparable arrays."""
+    gsd_hoomd = pytest.importorskip("gsd.hoomd")
+    out = []
+    for p in sorted(stem.parent.glob(stem.name + ".s*.gsd")):
+        with gsd_hoomd.open(str(p)) as t:
+            out.append([(int(f.configuration.step), np.asarray(f.configuration.box),
+                         f.particles.position.copy(), f.particles.diameter.copy(),
+                         f.particles.typeid.copy(), f.log["jamshear/gamma"].copy())
+                        for f in t])
+    return out
+
+
+def _same_frames(a, b):
+    assert len(a) == len(b) and len(a) > 0
+    for fa, fb in zip(a, b):
+        assert [f[0] for f in fa] == [f[0] for f in fb]
+        for x, y in zip(fa, fb):
+            for u, v in zip(x[1:], y[1:]):
+                assert np.asarray(u).tobytes() == np.asarray(v).tobytes()
+
+
+def test_gsd_dump_survives_a_kill_and_resume(packings, baseline, tmp_path, capsys):
+    """A run with --dump every 3 phases equals the run without it (the extra chunk ends
+    change no number). Killed after its 9th checkpoint but resumed from its 4th (as a
+    SIGKILL between checkpoints leaves things: frames on disk past the checkpoint), the
+    resumed run drops those frames and ends with the same GSD files, frame by frame, and
+    the same run file as an uninterrupted run."""
+    dump = ["--dump-every", "3", "--dump-unit", "phases"]
+    full = tmp_path / "full.h5"
+    rc, err = _run(packings, full, capsys, "--dump", str(tmp_path / "full.gsd"), *dump)
+    assert rc == 0, err
+    assert_same_run(full, baseline)
+    want = _frames(tmp_path / "full")
+
+    out = tmp_path / "cut.h5"
+    ckpt = tmp_path / "cut.h5.ckpt"
+    early = tmp_path / "early.ckpt"
+    real, calls = R.save_checkpoint, []
+
+    def save(*a, **k):
+        real(*a, **k)
+        calls.append(1)
+        if len(calls) == 4:
+            shutil.copyfile(ckpt, early)
+        if len(calls) == 9:
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    mp = pytest.MonkeyPatch()
+    mp.setattr(R, "save_checkpoint", save)
+    try:
+        rc, err = _run(packings, out, capsys, "--dump", str(tmp_path / "cut.gsd"), *dump)
+    finally:
+        mp.undo()
+    assert rc == 128 + signal.SIGTERM, err
+    meta = load_checkpoint(early)[1]
+    n_step = 252  # ω = 0.5, Δt = 0.05: round(2π/(ω Δt))
+    step = meta["cycle"] * n_step + meta["offset"]
+    cut = _frames(tmp_path / "cut")
+    assert max(f[0] for f in cut[0]) > step  # frames past the checkpoint we resume from
+    shutil.copyfile(early, ckpt)
+    rc, err = _run(packings, out, capsys, "--dump", str(tmp_path / "cut.gsd"), *dump,
+                   "--resume")
+    assert rc == 0, err
+    assert_same_run(out, baseline)
+    _same_frames(_frames(tmp_path / "cut"), want)

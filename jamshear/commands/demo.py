@@ -55,6 +55,7 @@ def run(args) -> int:
     d = res["data"]
     lin = _linear(pk, args.omega)
     print(f"\n{'gamma0':>8} {'G_storage':>18} {'G_loss':>18} {'absorbing':>10} {'N_cc':>6}")
+    print(f"{'':>8} {'[k]':>18} {'[k]':>18} {'(fraction)':>10} {'(mean)':>6}")
     for g in gammas:
         sel = g0 == g
         gm, ge = ensemble_mean(d["G_storage"][sel])
@@ -64,7 +65,20 @@ def run(args) -> int:
     if lin is not None:  # the exact small-amplitude limit the dynamics must approach
         print(f"{'linear':>8} {np.mean(lin[0]):10.5f}{'':10} {np.mean(lin[1]):10.5f}   "
               "(exact linear response, steady state)")
+    print(f"\nG_storage, G_loss: storage and loss moduli G', G'' of the last cycle, mean ± "
+          f"standard error over the {S} packings [k = spring constant]; absorbing: fraction "
+          "of packings in an absorbing state (dr between the last cycle ends < 1e-4 d0); "
+          "N_cc: contacts that changed back and forth over the last cycle, mean per packing.")
     print(f"\nfiles: {out / 'packings.h5'}, {out / 'run.h5'}")
+    print("next:\n"
+          f"  jamshear analyze {out / 'run.h5'}        # per-sample table: G'_n, G''_n, "
+          "G'_T, states\n"
+          f"  jamshear run {out / 'packings.h5'} --gamma0 1e-3 1e-2 3e-2 --omega "
+          f"{args.omega:g} --cycles 20 --out {out / 'series.h5'}   # a γ0 series, "
+          "thermo lines per cycle\n"
+          f"  jamshear run ... --dump {out / 'traj.gsd'}   # GSD frames for OVITO/VMD\n"
+          "  jamshear sweep examples/sweep-quick.toml --out sweep   # a φ × γ0 grid "
+          "(README, docs/cluster.md)")
     return 0
 
 

@@ -31,6 +31,12 @@ def register(sub) -> argparse.ArgumentParser:
     return p
 
 
+LEGEND = ("units: moduli G [k] (k = spring constant), ω [1/τ0] (τ0 = ζ/k), "
+          "eigenvalues λ of the Hessian [k], max|F| [k d0]; G_aff affine modulus, G_static "
+          "= G'(0); G_storage, G_loss: steady-state G'(ω), G''(ω); 'cycN' columns: the "
+          "same measured over cycle N of a start from rest")
+
+
 def _table(rows) -> str:
     lines = []
     for r in rows:
@@ -46,6 +52,7 @@ def _table(rows) -> str:
         for w, gs, gl, rs, rl in zip(r["omega"], r["G_storage"], r["G_loss"],
                                      r["G_storage_from_rest"], r["G_loss_from_rest"]):
             lines.append(f"  {w:>10.3g} {gs:>16.10g} {gl:>16.10g}   {rs:>16.10g} {rl:>16.10g}")
+    lines.append(LEGEND)
     return "\n".join(lines)
 
 

@@ -84,5 +84,8 @@ def run(args) -> int:
         if phi_j is not None:
             line += f" phi_J={phi_j[s]:.4f}"
         print(line)
+    print("units: phi packing fraction; L box side [d0 = large-disk diameter]; E energy "
+          "[k d0²]; P pressure [k] (2-d, k = spring constant); z contacts per non-rattler "
+          "disk; rattlers: disks with < 3 contacts; max|F| largest force [k d0]")
     print(f"wrote {args.out}")
     return 0
