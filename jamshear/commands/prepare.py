@@ -32,6 +32,15 @@ def register(sub) -> argparse.ArgumentParser:
 
 
 def run(args) -> int:
+    from jamshear.commands.common import check_output_path
+    from jamshear.io import output_lock
+
+    check_output_path(args.out, "--out")
+    with output_lock(args.out, "--out"):  # one writer per output file
+        return _run(args)
+
+
+def _run(args) -> int:
     import numpy as np
 
     from jamshear import __version__, packing

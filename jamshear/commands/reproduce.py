@@ -9,8 +9,8 @@ def register(sub) -> argparse.ArgumentParser:
     p = sub.add_parser(
         "reproduce", help="run (or reuse) the paper's simulations and draw its figures",
         description="Plan the runs of a scale (tiny: N=64 in a minute or two; quick: N=256 "
-        "at ω=1e-2 plus N=1000 yield runs, ~80 min on 2 cores with `jamshear "
-        "--cpu-devices 2 reproduce`; paper: N=1000 at ω=1e-4, a GPU job), print their "
+        "at ω=1e-2 plus N=1000 yield runs, ~80 min on 2 cores (every core is used by "
+        "default); paper: N=1000 at ω=1e-4, a GPU job), print their "
         "estimated cost, run what is not cached in OUT/runs (resuming checkpoints), then "
         "write one PNG per figure and OUT/report.md with the numbers and parameters. "
         "See docs/reproduce.md.",
