@@ -32,6 +32,15 @@ def register(sub) -> argparse.ArgumentParser:
 
 
 def run(args) -> int:
+    from jamshear.commands.common import check_output_path
+    from jamshear.io import output_lock
+
+    check_output_path(args.out, "--out")
+    with output_lock(args.out, "--out"):  # one writer per output file
+        return _run(args)
+
+
+def _run(args) -> int:
     import numpy as np
 
     from jamshear import __version__, packing
@@ -84,5 +93,8 @@ def run(args) -> int:
         if phi_j is not None:
             line += f" phi_J={phi_j[s]:.4f}"
         print(line)
+    print("units: phi packing fraction; L box side [d0 = large-disk diameter]; E energy "
+          "[k d0²]; P pressure [k] (2-d, k = spring constant); z contacts per non-rattler "
+          "disk; rattlers: disks with < 3 contacts; max|F| largest force [k d0]")
     print(f"wrote {args.out}")
     return 0
