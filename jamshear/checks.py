@@ -69,3 +69,24 @@ def require_x64(allow_float32: bool = False) -> None:
             "jax.config.update('jax_enable_x64', True) or jamshear.enable_x64() first, "
             "or pass allow_float32=True to run in float32 on purpose."
         )
+
+
+def jax_backends_started() -> bool:
+    """Whether JAX's backends (and so its device count) are fixed in this process.
+
+    JAX has no public query for this, so it is asked through the public option
+    ``jax_num_cpu_devices``: changing it is refused (``RuntimeError``) once a backend
+    runs; before that the probe changes it and puts the old value back. JAX is not
+    started by the probe, and a process that never imported JAX answers False.
+    """
+    import sys
+
+    if "jax" not in sys.modules:
+        return False
+    old = jax.config.jax_num_cpu_devices
+    try:
+        jax.config.update("jax_num_cpu_devices", old + 1 if old > 0 else 1)
+    except RuntimeError:
+        return True
+    jax.config.update("jax_num_cpu_devices", old)
+    return False

@@ -161,14 +161,9 @@ def _command_line(argv) -> str:
 
 def _jax_started() -> bool:
     """Whether JAX's backends (and so its device count) are fixed in this process."""
-    if "jax" not in sys.modules:
-        return False
-    try:
-        from jax._src import xla_bridge
+    from jamshear.checks import jax_backends_started
 
-        return bool(xla_bridge.backends_are_initialized())
-    except (ImportError, AttributeError):  # another JAX: assume started once imported
-        return True
+    return jax_backends_started()
 
 
 def cache_dir():

@@ -96,10 +96,10 @@ def provenance() -> dict[str, Any]:
     jax = sys.modules.get("jax")
     if jax is not None:
         out["jax_version"] = jax.__version__
-        with contextlib.suppress(Exception):
-            from jax._src import xla_bridge
+        from jamshear.checks import jax_backends_started
 
-            if xla_bridge.backends_are_initialized():
+        with contextlib.suppress(Exception):
+            if jax_backends_started():
                 out["device_kind"] = jax.devices()[0].device_kind
     return out
 
