@@ -113,7 +113,7 @@ def main(argv=None) -> int:
     except ValueError:  # not the main thread
         old_term = None
     try:
-        settings = apply_process_settings(args, program)
+        apply_process_settings(args, program)
         import jax
 
         # The command line is an application: it asks for float64 explicitly here,
@@ -121,8 +121,7 @@ def main(argv=None) -> int:
         jax.config.update("jax_enable_x64", True)
         from jamshear import io
 
-        io.set_provenance(command=_command_line(argv))
-        del settings
+        io.set_provenance(command=_command_line(argv))  # for this command's files only
         return int(args.func(args) or 0)
     except (ParameterError, FileFormatError) as e:
         if args.debug:
@@ -149,6 +148,8 @@ def main(argv=None) -> int:
     finally:
         if old_term is not None:
             signal.signal(signal.SIGTERM, old_term)
+        if "jamshear.io" in sys.modules:
+            sys.modules["jamshear.io"].set_provenance(command=None)
 
 
 def _command_line(argv) -> str:

@@ -82,8 +82,11 @@ _PROVENANCE: dict[str, Any] = {}
 
 def set_provenance(**attrs) -> None:
     """Attributes recorded in every file written from now on in this process (the
-    command line sets ``command``, the command as typed; docs/file-format.md)."""
+    command line sets ``command``, the command as typed, while a command runs); a value
+    of None removes the attribute."""
     _PROVENANCE.update(attrs)
+    for k in [k for k, v in _PROVENANCE.items() if v is None]:
+        del _PROVENANCE[k]
 
 
 def provenance() -> dict[str, Any]:

@@ -378,3 +378,6 @@ def test_files_record_command_jax_and_device(series, packings):
             assert f.attrs["device_kind"] == jax.devices()[0].device_kind
     with h5py.File(out) as f:
         assert "--gamma0 0.01 0.05" in f.attrs["command"]
+    from jamshear.io import provenance
+
+    assert "command" not in provenance()  # only the command's own files carry it
