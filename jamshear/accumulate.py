@@ -10,6 +10,10 @@ Measured cycle (the last): the non-affine trajectory relative to the cycle start
 summed plain and weighted with ``sin kθ_n``, ``cos kθ_n``
 (:func:`jamshear.analysis.fourier.coefficients_from_sums` adds ``r̃_i(0)`` back to R), and
 the per-pair count of contact changes (for N_cc).
+
+Variable steps (the adaptive integrator, :mod:`jamshear.dynamics.rkc`): the same sums
+by the trapezoid rule, each step end added with the weight ``h / (2 Δt_eff)``
+(``*_weighted`` below); the Euler path above is unchanged.
 """
 
 from __future__ import annotations
@@ -80,6 +84,28 @@ def update_pair_stress(acc: Accumulators, sigma_pair, sin_1, cos_1) -> Accumulat
     """Add one phase of the per-pair stress ``σ_p (B, P)`` (first harmonic only)."""
     return acc._replace(pair_sin=acc.pair_sin + sigma_pair * sin_1,
                         pair_cos=acc.pair_cos + sigma_pair * cos_1)
+
+
+def update_stress_weighted(acc: Accumulators, sigma, sin_k, cos_k, weight) -> Accumulators:
+    """Add ``weight · σ`` at one phase to the harmonic sums (variable steps: the
+    trapezoid rule adds each step end with ``weight = h / (2 Δt_eff)``, in units of the
+    phase grid so that :func:`jamshear.analysis.moduli.harmonics_from_sums` applies).
+    Shapes: ``σ (...)``, ``sin_k, cos_k (K,)``, ``weight`` broadcastable to ``σ``."""
+    ws = jnp.asarray(weight * sigma)[..., None]
+    return acc._replace(sum_sin=acc.sum_sin + ws * sin_k, sum_cos=acc.sum_cos + ws * cos_k)
+
+
+def update_trajectory_weighted(acc: Accumulators, r_tilde, sin_k, cos_k, weight
+                               ) -> Accumulators:
+    """Add ``weight · (r̃ − r̃_start)`` at one phase to the trajectory sums (contacts are
+    counted separately on variable steps). Shapes: ``r̃ (..., N, 2)``, ``sin_k (K,)``."""
+    d = weight * (r_tilde - acc.r_start)
+    dk = jnp.expand_dims(d, -3)
+    return acc._replace(
+        sum_r=acc.sum_r + d,
+        sum_r_sin=acc.sum_r_sin + sin_k[:, None, None] * dk,
+        sum_r_cos=acc.sum_r_cos + cos_k[:, None, None] * dk,
+    )
 
 
 PER_PAIR = ("prev_contact", "toggles", "pair_sin", "pair_cos")  # follow pairs on rebuilds

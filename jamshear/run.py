@@ -33,6 +33,12 @@ from jamshear.runfile import RUN_UNITS, write_run  # noqa: F401  (public via jam
 from jamshear.protocol import Oscillation, check_gamma0, oscillation
 
 
+# Overdamped time steppers (docs/integrators.md): the paper's fixed-step Euler scheme, or
+# adaptive RKC2 with an error tolerance on positions (jamshear.dynamics.rkc).
+INTEGRATORS = ("euler", "rkc")
+DEFAULT_ATOL = 1e-8  # [d0]; docs/integrators.md: G', G'' within ~1e-5 of the Δt → 0 limit
+
+
 class RunConfig(NamedTuple):
     """Parameters of a run (all validated by :func:`make_config`)."""
 
@@ -52,12 +58,19 @@ class RunConfig(NamedTuple):
     dynamics: str = "overdamped"
     mass: float = 1.0  # particle mass m (underdamped only) [ζ τ0]
     eta: float | None = None  # normal dashpot η (underdamped only; None: sqrt(m k))
+    integrator: str = "euler"  # overdamped time stepper: "euler" | "rkc" (INTEGRATORS)
+    atol: float = DEFAULT_ATOL  # rkc: absolute tolerance on positions [d0]
 
 
 def make_config(gamma0, omega, *, samples: int, dt=0.05, cycles=20, K=5, record_cycles=None,
                 record_phases=None, m_max=4, d_c=1e-4, skin=0.3, chunk_steps=0, k=1.0,
-                zeta=1.0, dynamics="overdamped", mass=1.0, eta=None) -> RunConfig:
-    """Validate run parameters; ``gamma0`` is a scalar or one value per sample."""
+                zeta=1.0, dynamics="overdamped", mass=1.0, eta=None, integrator="euler",
+                atol=DEFAULT_ATOL) -> RunConfig:
+    """Validate run parameters; ``gamma0`` is a scalar or one value per sample.
+
+    ``integrator="rkc"`` (overdamped only) integrates with adaptive RKC2 to the absolute
+    position tolerance ``atol`` [d0]; ``dt`` then sets only the phase grid of chunk ends
+    and recorded phases (and the first trial step), not the accuracy."""
     g = np.broadcast_to(np.asarray(gamma0, np.float64), (samples,))
     check_gamma0(g)
     osc = oscillation(omega, dt, cycles)
@@ -79,10 +92,23 @@ def make_config(gamma0, omega, *, samples: int, dt=0.05, cycles=20, K=5, record_
     check_range("mass", mass, 0.0, None, lo_open=True)
     if eta is not None:
         eta = check_range("eta", eta, 0.0, None)
+    integrator, atol = _check_integrator(integrator, atol, dynamics)
     return RunConfig(tuple(float(x) for x in g), float(omega), float(dt), int(cycles),
                      int(K), int(record_cycles), int(record_phases), int(m_max),
                      float(d_c), float(skin), int(chunk_steps), float(k), float(zeta),
-                     dynamics, float(mass), eta)
+                     dynamics, float(mass), eta, integrator, atol)
+
+
+def _check_integrator(integrator, atol, dynamics):
+    """``integrator`` in INTEGRATORS (rkc: overdamped only), ``0 < atol < 1e-3`` d0."""
+    if integrator not in INTEGRATORS:
+        raise ParameterError(f"integrator={integrator!r} is not one of {list(INTEGRATORS)}")
+    if integrator == "rkc" and dynamics != "overdamped":
+        raise ParameterError(f"integrator='rkc' needs dynamics='overdamped' (got "
+                             f"{dynamics!r}; the underdamped dynamics uses leapfrog)")
+    atol = check_range("atol", atol, 0.0, 1e-3, lo_open=True, hi_open=True,
+                       hint="absolute tolerance on positions in d0")
+    return integrator, float(atol)
 
 
 # name -> "module:factory"; a factory(n_step, dt_eff, ListParams, config) returns a
@@ -101,6 +127,7 @@ LIST_HEADROOM = {"factor": 1.05, "quantum": 64}
 
 SCHEMES = {
     "overdamped": "euler-fractional (SPEC §2)",
+    "rkc": "rkc2-fractional, adaptive (docs/model.md §13, docs/integrators.md)",
     "underdamped": "SLLOD leapfrog with normal dashpot (SPEC §9)",
 }
 
@@ -143,6 +170,8 @@ def _make_chunk(n_step: int, dt_eff: float, lp: ListParams, config: RunConfig,
     (None): ``"samples"`` on CPU devices pinned to one thread
     (``intra_op_parallelism_threads=1`` in ``XLA_FLAGS``), else ``"steps"``.
     """
+    if config.integrator == "rkc":
+        return _make_chunk_rkc(n_step, dt_eff, lp, config, measure, mesh)
     stepper = stepper_factory(config.dynamics)(n_step, dt_eff, lp, config)
     K = config.K
     if order is None:
@@ -205,6 +234,61 @@ def _make_chunk(n_step: int, dt_eff: float, lp: ListParams, config: RunConfig,
     if mesh is None:
         return jax.jit(chunk)
     return _shard_over_batch(chunk, mesh)
+
+
+def _make_chunk_rkc(n_step: int, dt_eff: float, lp: ListParams, config: RunConfig,
+                    measure: bool, mesh=None):
+    """The adaptive chunk: same signature as :func:`_make_chunk`'s, but ``nsteps`` is a
+    phase target (grid steps of ``Δt_eff``): each sample, in turn (``lax.map``), takes its
+    own RKC2 steps until it reaches the target exactly. ``finite`` is false also when a
+    sample's step size collapsed (:data:`jamshear.dynamics.rkc.H_MIN`)."""
+    from jamshear.dynamics import rkc
+
+    stepper = rkc.from_config(n_step, dt_eff, lp, config)
+
+    def chunk(state, acc, system: System, nsteps):
+        step = state.step
+
+        def one(args):
+            st, ac, sy = args
+            st, ac, fault = stepper.advance(st._replace(step=step), ac, sy, nsteps, measure)
+            return st._replace(step=jnp.zeros((), step.dtype)), ac, fault
+
+        per = (state._replace(step=jnp.zeros((state.s.shape[0],), step.dtype)), acc, system)
+        st, acc, fault = jax.lax.map(one, per)
+        state = st._replace(step=step + nsteps)
+        finite = jnp.all(jnp.isfinite(state.s)) & ~jnp.any(fault)
+        overflow = jnp.any(state.pairs.overflow)
+        if mesh is not None:
+            finite = jax.lax.pmin(finite.astype(jnp.int32), "batch") > 0
+            overflow = jax.lax.pmax(overflow.astype(jnp.int32), "batch") > 0
+        return state, acc, finite, overflow
+
+    if mesh is None:
+        return jax.jit(chunk)
+    return _shard_over_batch(chunk, mesh)
+
+
+def _factory(config: RunConfig):
+    """The stepper factory of the run's dynamics and integrator."""
+    if config.integrator == "rkc":
+        from jamshear.dynamics import rkc
+
+        return rkc.from_config
+    return stepper_factory(config.dynamics)
+
+
+def integrator_stats(state, config: RunConfig, osc: Oscillation) -> dict:
+    """Per-sample step statistics of the run, ``(S,)`` each: force evaluations, accepted
+    and rejected steps, most stages in a step (Euler: one evaluation per step)."""
+    if config.integrator == "rkc":
+        return {k: np.asarray(jax.device_get(getattr(state, f))) for k, f in (
+            ("force_evaluations", "nfev"), ("accepted_steps", "accepted"),
+            ("rejected_steps", "rejected"), ("max_stages", "max_stages"))}
+    S = state.s.shape[0]
+    n = config.cycles * osc.steps_per_cycle
+    return {"force_evaluations": np.full(S, n), "accepted_steps": np.full(S, n),
+            "rejected_steps": np.zeros(S, np.int64), "max_stages": np.ones(S, np.int64)}
 
 
 def _pair_stress(s, pairs, system: System, gamma):
@@ -382,7 +466,7 @@ def _run(packings: Packings, config: RunConfig, *, checkpoint, resume, checkpoin
     S, N = packings.n_samples, packings.n_particles
     osc: Oscillation = oscillation(config.omega, config.dt, config.cycles)
     n_step, dt_eff, K = osc.steps_per_cycle, osc.dt_eff, config.K
-    if check_dt:
+    if check_dt and config.integrator == "euler":
         check_time_step(packings, config.dt, config.k, config.zeta, config.skin,
                         config.dynamics, config.mass)
     system = System(
@@ -400,7 +484,7 @@ def _run(packings: Packings, config: RunConfig, *, checkpoint, resume, checkpoin
     cap = capacity or P.suggest_capacity(
         P.count_candidates(s0, system.L, 0.0, r_cut + config.skin, system.diameters,
                            config.skin), **LIST_HEADROOM)
-    factory = stepper_factory(config.dynamics)
+    factory = _factory(config)
     if resume:
         if checkpoint is None or not Path(checkpoint).exists():
             raise ParameterError(f"--resume given but no checkpoint at {checkpoint!s}")
@@ -500,7 +584,10 @@ def _run(packings: Packings, config: RunConfig, *, checkpoint, resume, checkpoin
                 if not bool(finite):
                     raise RunFault(
                         f"non-finite positions in cycle {cycle + 1} before step "
-                        f"{cycle * n_step + end}: the dynamics blew up (try a smaller dt)"
+                        f"{cycle * n_step + end}: the dynamics blew up ("
+                        + ("try a smaller dt" if config.integrator == "euler" else
+                           "the adaptive step size collapsed or the state is not finite")
+                        + ")"
                         + ("; the last good checkpoint is kept" if checkpoint else "")
                     )
                 offset = end
@@ -548,8 +635,10 @@ def _run(packings: Packings, config: RunConfig, *, checkpoint, resume, checkpoin
         for sig, h in old_handlers.items():
             signal.signal(sig, h)
 
+    scheme = SCHEMES.get("rkc" if config.integrator == "rkc" else config.dynamics,
+                         config.dynamics)
     return RF.results(state, acc, tracker, system, config, osc, lp, packings, phash, meta,
-                      SCHEMES.get(config.dynamics, config.dynamics))
+                      scheme, stats=integrator_stats(state, config, osc))
 
 
 def _record(tracker, state, system, n_step, config, observe, rec_cycle, m):

@@ -73,7 +73,8 @@ def unpack(arrays, state_cls):
     return state, acc, tracker
 
 
-def results(state, acc, tracker, system, config, osc, lp, packings, phash, meta, scheme):
+def results(state, acc, tracker, system, config, osc, lp, packings, phash, meta, scheme,
+            stats=None):
     n_step, K = osc.steps_per_cycle, config.K
     Gn = tracker.G_cycle[:, -1]
     Gppn = tracker.Gpp_cycle[:, -1]
@@ -121,6 +122,14 @@ def results(state, acc, tracker, system, config, osc, lp, packings, phash, meta,
     }
     if np.all(g0 == g0[0]):
         attrs["gamma0"] = float(g0[0])
+    # time integrator: name, tolerance (rkc only) and per-sample step statistics
+    # (jamshear.run.integrator_stats; docs/integrators.md)
+    integrator = getattr(config, "integrator", "euler")
+    attrs["integrator"] = integrator
+    if integrator == "rkc":
+        attrs["atol"] = config.atol
+    for k, v in (stats or {}).items():
+        data[f"integrator/{k}"] = np.asarray(v)
     attrs.update(meta or {})
     return {"data": data, "attrs": attrs}
 

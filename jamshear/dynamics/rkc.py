@@ -1,0 +1,389 @@
+"""Adaptive second-order Runge–Kutta–Chebyshev (RKC2) stepper for the overdamped model
+(docs/model.md §2, §13; docs/integrators.md).
+
+The equation is the fractional-coordinate gradient flow of :mod:`overdamped`,
+
+    ds/dt = f(t, s) = B(γ(t))⁻¹ F(B(γ(t)) s) / ζ,     γ(t) = γ0 sin ωt,
+
+integrated with RKC2 (Sommeijer, Shampine & Verwer 1997), damping ε = 2/13, s stages:
+
+    Y0 = y_n,  Y1 = Y0 + μ̃1 h f(t_n, Y0),
+    Yj = (1−μj−νj) Y0 + μj Y_{j−1} + νj Y_{j−2} + μ̃j h f(t_n + c_{j−1} h, Y_{j−1})
+         + γ̃j h f(t_n, Y0),   j = 2..s,      y_{n+1} = Ys,
+
+with the coefficients of docs/model.md §13 (:func:`coefficients`, tabulated once on the
+host for s = 2..``s_max``). The step is stable for ``h ρ ≤ β(s) ≈ 0.65 s²`` where ρ bounds
+the spectral radius of ∂f/∂y (that of the Hessian over ζ: ``B⁻¹ H B / ζ`` is similar to
+``H / ζ``); each step takes ``s = 1 + ⌊√(1 + 1.54 h ρ)⌋`` stages (≥ 2).
+
+Error control: the embedded estimate ``e = L (12 (y_n − y_{n+1}) + 6 h (f_n + f_{n+1}))/15``
+(positions in d0), its RMS over the 2N coordinates against ``atol``; accept when
+``‖e‖ ≤ atol``, next ``h = h · clip(0.8 (atol/‖e‖)^{1/3}, 0.1, 10)``, bounded above by
+``h_max = T / MIN_STEPS_PER_CYCLE`` (T = 2π/ω) and by the stage cap (``h ≤ ((s_max−1)² − 1)
+/ (1.54 ρ)``, so ``s ≤ s_max``: the fall-back of a stiff state is a smaller step, never an
+unstable one). ``f_{n+1}`` is the next step's ``f_n`` (FSAL: s force evaluations per
+accepted step). Steps are clipped to end exactly on the chunk ends of the run (phase
+targets: cycle ends, record phases), so stroboscopic positions are exact.
+
+The stiffness bound ρ. ``ρ = 1.2 λ`` (the safety factor of Sommeijer et al.'s code), with
+λ the largest Hessian eigenvalue from a power iteration on finite differences of the
+force (``‖F(r + η v) − F(r)‖ / (η ‖v‖ ζ)``, the force is piecewise linear in r, so the
+difference is the Hessian times v up to the contacts a 1e-7 d0 move toggles): 200
+iterations at the start, then 10 warm-started ones after every list rebuild and every
+``RHO_EVERY`` accepted steps (the contact network, hence λ, changes slowly between
+them). The guard for the case the estimate is too small: an unstable mode grows
+geometrically and enters the error estimate, the step is rejected, and the power
+iteration is restarted from the error vector itself (dominated by the unstable mode) with
+ρ allowed only to grow. tests/test_rkc.py checks ρ against the dense Hessian's spectrum
+along a run, and that a run whose ρ is deliberately made 5× too small still ends within
+tolerance through this guard.
+
+Pair list: a step starts with a list valid to half the skin (rebuilt otherwise, with
+the shear-aware test of :func:`jamshear.pairs.needs_rebuild`); every stage state
+``Y_j`` is checked against the full skin, and a step that left it is rejected and
+halved, so every force evaluation sees every pair within its contact distance.
+
+Observables on variable steps (per accepted step from ``t_a`` to ``t_b``; docs/integrators.md):
+
+* σ harmonics ``∫σ sin kθ dθ``, ``∫σ cos kθ dθ``, per-pair stress, Fourier sums of the
+  non-affine trajectory ``∫ (r̃ − r̃_0) {1, sin kθ, cos kθ} dθ``: trapezoid rule with the
+  exact phase of each step end (second order; spectrally accurate where the steps are
+  uniform, which at small ω they are: ``h = h_max``). The sums carry the weight
+  ``h / Δt_eff`` per unit so that :func:`jamshear.analysis.moduli.harmonics_from_sums`
+  with ``n_step`` grid points gives the integrals.
+* work ``W = ∫ σ L² dγ``: trapezoid ``(σ_a + σ_b)/2 · L² (γ_b − γ_a)``; dissipation
+  ``D = ∫ |F|²/ζ dt``: trapezoid. ``W − D = ΔU`` holds to the quadrature error (O(h²)).
+* N_cc: the contact state is read at *every stage* ``Y_0 … Y_s`` (the force evaluation
+  returns it for free), and the toggles along that chain of an accepted step are
+  committed; a contact that opens and closes between two stages of one step is lost,
+  as it is between two Euler steps.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jamshear import accumulate as A
+from jamshear import pairs as P
+from jamshear.dynamics import kernels
+from jamshear.dynamics.overdamped import ListParams, System
+
+Array = jnp.ndarray
+
+EPS = 2.0 / 13.0  # damping of the Chebyshev stability polynomial
+S_MAX = 160  # static stage cap
+MIN_STEPS_PER_CYCLE = 2000  # h ≤ T / 2000
+RHO_SAFETY = 1.2
+RHO_EVERY = 25  # accepted steps between warm power iterations
+RHO_ITERS = 10
+RHO_ITERS_COLD = 200
+ETA = 1e-7  # RMS size of the finite-difference probe [d0]
+H_MIN = 1e-9  # a step below this [τ0] is a fault (reported as non-finite)
+FAC_MIN, FAC_MAX, FAC_SAFETY = 0.1, 10.0, 0.8
+GUARD_RATIO = 4.0  # rejected error / atol above which ρ is re-estimated from the error
+
+
+def coefficients(s: int, eps: float = EPS) -> np.ndarray:
+    """RKC2 coefficients ``(μ, ν, μ̃, γ̃, c)`` for ``s`` stages, each ``(s + 1,)``
+    (index j = 0..s; docs/model.md §13), computed in float64 by the Chebyshev recurrences
+    ``T_j = 2 w0 T_{j−1} − T_{j−2}`` and their derivatives at ``w0 = 1 + ε/s²``."""
+    w0 = 1.0 + eps / s**2
+    T, dT, ddT = np.zeros(s + 1), np.zeros(s + 1), np.zeros(s + 1)
+    T[0], T[1], dT[1] = 1.0, w0, 1.0
+    for j in range(2, s + 1):
+        T[j] = 2 * w0 * T[j - 1] - T[j - 2]
+        dT[j] = 2 * w0 * dT[j - 1] + 2 * T[j - 1] - dT[j - 2]
+        ddT[j] = 2 * w0 * ddT[j - 1] + 4 * dT[j - 1] - ddT[j - 2]
+    w1 = dT[s] / ddT[s]
+    b = np.zeros(s + 1)
+    b[2:] = ddT[2:] / dT[2:] ** 2
+    b[0] = b[1] = b[2]
+    a = 1.0 - b * T
+    mu, nu, mut, gt, c = (np.zeros(s + 1) for _ in range(5))
+    mut[1] = b[1] * w1
+    for j in range(2, s + 1):
+        mu[j] = 2 * w0 * b[j] / b[j - 1]
+        nu[j] = -b[j] / b[j - 2]
+        mut[j] = 2 * w1 * b[j] / b[j - 1]
+        gt[j] = -a[j - 1] * mut[j]
+        c[j] = w1 * ddT[j] / dT[j]
+    c[1] = c[2] / dT[2]
+    return np.stack([mu, nu, mut, gt, c])
+
+
+def coefficient_table(s_max: int = S_MAX) -> np.ndarray:
+    """``(5, s_max + 1, s_max + 1)``: ``table[:, s, j]`` = :func:`coefficients` (s)[:, j]."""
+    tab = np.zeros((5, s_max + 1, s_max + 1))
+    for s in range(2, s_max + 1):
+        tab[:, s, : s + 1] = coefficients(s)
+    return tab
+
+
+def stages_for(h, rho):
+    """``s = 1 + ⌊√(1 + 1.54 h ρ)⌋`` (≥ 2)."""
+    return jnp.maximum(2, 1 + jnp.floor(jnp.sqrt(1.0 + 1.54 * h * rho)).astype(jnp.int32))
+
+
+class RKCState(NamedTuple):
+    s: Array  # (B, N, 2) fractional coordinates, unwrapped
+    pairs: P.PairList
+    step: Array  # () int64: grid position (chunk ends are multiples of Δt_eff)
+    h: Array  # (B,) proposed next step [τ0]
+    rho: Array  # (B,) stiffness bound ρ ≥ λ_max/ζ [1/τ0]
+    v: Array  # (B, N, 2) power-iteration vector (lab frame)
+    since: Array  # (B,) int32 accepted steps since the last ρ estimate
+    nfev: Array  # (B,) int64 force evaluations (stages, probes of ρ included)
+    accepted: Array  # (B,) int64
+    rejected: Array  # (B,) int64
+    max_stages: Array  # (B,) int32
+
+
+class Eval(NamedTuple):
+    """One force evaluation of one sample at fractional positions ``s (N, 2)``."""
+
+    fz: Array  # (N,) complex lab-frame force F_x + i F_y [k d0]
+    v: Array  # (N, 2) ds/dt = B⁻¹F/ζ
+    sigma: Array  # () shear stress [k]
+    contact: Array  # (P,) bool
+    psig: Array  # (P,) per-pair stress [k]
+    f2: Array  # () Σ|F_i|² [k² d0²]
+    gamma: Array  # () strain
+
+
+class Stepper(NamedTuple):
+    init: object
+    advance: object  # (state1, acc1, system1, nsteps) -> (state1, acc1, fault)
+
+
+def evaluate(s, pairs, sys1: System, gamma) -> Eval:
+    """Bare force evaluation (the stage of RKC): the fast pair pass of
+    :func:`jamshear.dynamics.kernels.pair_pass_complex`, one sample."""
+    fz, sigma, contact, psig = kernels.pair_pass_complex(s, pairs, sys1.L, gamma, sys1.k)
+    fx, fy = fz.real, fz.imag
+    inv = 1.0 / (sys1.zeta * sys1.L)
+    v = jnp.stack([inv * (fx - gamma * fy), inv * fy], axis=-1)
+    return Eval(fz, v, sigma, contact, psig, jnp.sum(fx * fx + fy * fy), gamma)
+
+
+def power_lambda(s, pairs, sys1: System, gamma, fz0, v, iters: int):
+    """Largest Hessian eigenvalue over ζ by ``iters`` power iterations on finite
+    differences of the force around ``s`` (lab-frame vector ``v (N, 2)``, warm start).
+    Returns ``(λ/ζ, v)``; one force evaluation per iteration."""
+    L = sys1.L
+
+    def body(_, carry):
+        v, _lam = carry
+        v = v - jnp.mean(v, axis=0)  # no rigid translation (a zero mode)
+        v = v / jnp.maximum(jnp.sqrt(jnp.mean(v * v)), 1e-300)
+        dr = ETA * v
+        ds = jnp.stack([(dr[:, 0] - gamma * dr[:, 1]) / L, dr[:, 1] / L], axis=-1)
+        fz1, _, _, _ = kernels.pair_pass_complex(s + ds, pairs, L, gamma, sys1.k)
+        dfz = fz1 - fz0
+        df = jnp.stack([dfz.real, dfz.imag], axis=-1)
+        lam = jnp.sqrt(jnp.mean(df * df)) / (ETA * sys1.zeta)
+        return df, lam
+
+    v, lam = jax.lax.fori_loop(0, iters, body, (v, jnp.zeros((), s.dtype)))
+    return lam, v
+
+
+def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int = S_MAX,
+        rho_scale: float = 1.0, rho_guard: bool = True, stage_contacts: bool = True):
+    """The RKC2 stepper of the run engine.
+
+    Args:
+      n_step, dt_eff: the run's phase grid (chunk ends are multiples of ``dt_eff``;
+        ``θ = 2π u / n_step`` at grid position ``u``).
+      lp: pair-list parameters; atol: absolute tolerance on positions [d0].
+      s_max: stage cap; rho_scale, rho_guard, stage_contacts: for tests only (a
+        deliberately wrong ρ, the rejection guard off, N_cc from step ends only).
+    Returns:
+      :class:`Stepper`: ``init(s0 (B, N, 2), system) -> RKCState`` and the per-sample
+      ``advance(state1, acc1, system1, nsteps, measure)`` (no batch axis) that moves one
+      sample ``nsteps`` grid steps ahead in time (``nsteps Δt_eff``).
+    """
+    K = None  # set from the accumulators' shapes
+    tab = jnp.asarray(coefficient_table(s_max))
+    period = n_step * dt_eff
+    h_max = period / MIN_STEPS_PER_CYCLE
+    w_theta = 2.0 * math.pi / (n_step * dt_eff)  # dθ/dt on the grid (= ω up to rounding)
+    cap_num = ((s_max - 1) ** 2 - 1) / 1.54
+
+    def init(s0, system: System, step=0):
+        s0 = jnp.asarray(s0)
+        step = jnp.asarray(step, jnp.int64)
+        gamma = system.gamma0 * jnp.sin(2 * jnp.pi * jnp.mod(step, n_step) / n_step)
+        pairs = lp.build(s0, system.diameters, system.L, gamma)
+        key = jax.random.PRNGKey(0)
+        v0 = jax.random.normal(key, s0.shape[-2:], s0.dtype)
+
+        def one(args):
+            s1, pl, sys1, g = args
+            ev = evaluate(s1, pl, sys1, g)
+            lam, v = power_lambda(s1, pl, sys1, g, ev.fz, v0, RHO_ITERS_COLD)
+            return lam, v
+
+        lam, v = jax.lax.map(one, (s0, pairs, system, gamma))
+        B = s0.shape[0]
+        rho = jnp.maximum(RHO_SAFETY * rho_scale * lam, 1e-6)
+        h = jnp.full((B,), min(dt_eff, h_max))
+        zi = jnp.zeros((B,), jnp.int64)
+        return RKCState(s0, pairs, step, h, rho, v, jnp.zeros((B,), jnp.int32),
+                        zi + RHO_ITERS_COLD + 1, zi, zi, jnp.zeros((B,), jnp.int32))
+
+    init = jax.jit(init)
+
+    def advance(st, acc, sys1: System, nsteps, measure: bool):
+        """One sample (no batch axis): ``st`` fields without B, ``acc`` likewise."""
+        Kh = acc.sum_sin.shape[-1]
+        theta0 = (2 * jnp.pi / n_step) * jnp.mod(st.step, n_step)
+        T = nsteps * dt_eff
+        n = st.s.shape[-2]
+
+        def gamma_at(tau):
+            return sys1.gamma0 * jnp.sin(theta0 + w_theta * tau)
+
+        class C(NamedTuple):
+            st: RKCState  # s, pairs, h, ρ, v, counters of the sample
+            tau: Array  # time since the chunk start
+            ev: Eval  # the force evaluation at st.s, t = tau (FSAL)
+            err_prev: Array  # error norm of the last accepted step (controller)
+            h_prev: Array
+            acc: A.Accumulators
+            done: Array
+            fault: Array
+
+        ev0 = evaluate(st.s, st.pairs, sys1, gamma_at(0.0))
+        c0 = C(st._replace(nfev=st.nfev + 1), jnp.zeros((), st.s.dtype), ev0,
+               jnp.ones((), st.s.dtype), st.h, acc, jnp.asarray(nsteps <= 0),
+               jnp.asarray(False))
+
+        def cond(c):
+            return ~(c.done | c.fault | c.st.pairs.overflow)
+
+        def rebuild(c):
+            """A list valid to half the skin at the step start (per-pair sums follow
+            their pairs), the force evaluation redone with it, and ρ re-estimated."""
+            s, pairs, a = c.st.s, c.st.pairs, c.acc
+            new = lp.build(s, sys1.diameters, sys1.L, c.ev.gamma)
+            new = new._replace(overflow=new.overflow | pairs.overflow)
+            a = a._replace(**{f: P.carry_over(pairs, new, getattr(a, f), n,
+                                              fill=jnp.zeros((), getattr(a, f).dtype))
+                              for f in A.PER_PAIR})
+            ev = evaluate(s, new, sys1, c.ev.gamma)
+            return c._replace(st=c.st._replace(pairs=new, nfev=c.st.nfev + 1,
+                                               since=jnp.full_like(c.st.since, RHO_EVERY)),
+                              ev=ev, acc=a)
+
+        def body(c):
+            need = P.needs_rebuild(c.st.pairs, c.st.s, sys1.L, c.ev.gamma, lp.r_cut,
+                                   0.5 * lp.skin)
+            c = jax.lax.cond(need, rebuild, lambda c: c, c)
+            st = c.st
+            rem = T - c.tau
+            h1 = jnp.minimum(st.h, cap_num / st.rho)
+            last = h1 >= rem
+            h = jnp.where(last, rem, jnp.where(2.0 * h1 >= rem, 0.5 * rem, h1))
+            tau_b = jnp.where(last, T, c.tau + h)
+            ns = jnp.minimum(stages_for(h, st.rho), s_max)
+            co = tab[:, ns]  # (5, s_max + 1)
+            y0, f0 = st.s, c.ev.v
+            y1 = y0 + co[2, 1] * h * f0
+            tog0 = jnp.zeros(c.ev.contact.shape, jnp.int32)
+
+            def stage(j, sc):
+                ym1, ym2, prev, tog, bad = sc
+                g = gamma_at(c.tau + co[4, j - 1] * h)
+                e = evaluate(ym1, st.pairs, sys1, g)
+                if measure and stage_contacts:
+                    tog = tog + (e.contact != prev).astype(jnp.int32)
+                    prev = e.contact
+                bad = bad | P.needs_rebuild(st.pairs, ym1, sys1.L, g, lp.r_cut, lp.skin)
+                yj = ((1.0 - co[0, j] - co[1, j]) * y0 + co[0, j] * ym1 + co[1, j] * ym2
+                      + co[2, j] * h * e.v + co[3, j] * h * f0)
+                return yj, ym1, prev, tog, bad
+
+            ys, _, prev, tog, bad = jax.lax.fori_loop(
+                2, ns + 1, stage, (y1, y0, c.ev.contact, tog0, jnp.asarray(False)))
+            eb = evaluate(ys, st.pairs, sys1, gamma_at(tau_b))
+            if measure:
+                tog = tog + (eb.contact != prev).astype(jnp.int32)
+            bad = bad | P.needs_rebuild(st.pairs, ys, sys1.L, eb.gamma, lp.r_cut, lp.skin)
+            evec = sys1.L * (12.0 * (y0 - ys) + 6.0 * h * (f0 + eb.v)) / 15.0
+            err = jnp.sqrt(jnp.mean(evec * evec)) / atol  # ≤ 1: accept
+            ok_num = jnp.isfinite(err)
+            accept = (err <= 1.0) & ~bad & ok_num
+            # elementary controller, limited by the predictive (Gustafsson) one after an
+            # accepted step, as in Sommeijer et al.'s rkc.f
+            e13 = jnp.maximum(err, 1e-10) ** (1.0 / 3.0)
+            fac = FAC_SAFETY / e13
+            pred = (h / c.h_prev) * (c.err_prev / jnp.maximum(err, 1e-10)) ** (1.0 / 3.0)
+            fac = jnp.where(accept & (st.accepted > 0), fac * jnp.minimum(1.0, pred), fac)
+            fac = jnp.clip(fac, FAC_MIN, FAC_MAX)
+            fac = jnp.where(bad, 0.5, jnp.where(accept, fac, jnp.minimum(fac, 1.0)))
+            h_next = jnp.minimum(h * fac, h_max)
+            fault = (~ok_num) | (h_next < H_MIN)
+            st = st._replace(h=h_next, nfev=st.nfev + ns)
+
+            def on_accept(c):
+                a = c.acc
+                tha, thb = theta0 + w_theta * c.tau, theta0 + w_theta * tau_b
+                wa = wb = 0.5 * h / dt_eff
+                sa, ca = A.harmonic_weights(tha, Kh)
+                sb, cb = A.harmonic_weights(thb, Kh)
+                work = 0.5 * (c.ev.sigma + eb.sigma) * sys1.L**2 * (eb.gamma - c.ev.gamma)
+                diss = 0.5 * h * (c.ev.f2 + eb.f2) / sys1.zeta
+                a = A.update_stress_weighted(a, c.ev.sigma, sa, ca, wa)
+                a = A.update_stress_weighted(a, eb.sigma, sb, cb, wb)
+                a = a._replace(sum_diag=a.sum_diag + jnp.stack(
+                    [work, diss, jnp.zeros_like(work)]))
+                if measure:
+                    a = A.update_trajectory_weighted(a, sys1.L * y0, sa, ca, wa)
+                    a = A.update_trajectory_weighted(a, sys1.L * ys, sb, cb, wb)
+                    a = A.update_pair_stress(a, wa * c.ev.psig, sa[0], ca[0])
+                    a = A.update_pair_stress(a, wb * eb.psig, sb[0], cb[0])
+                    a = a._replace(toggles=a.toggles + tog, prev_contact=eb.contact)
+                s2 = st._replace(s=ys, since=st.since + 1, accepted=st.accepted + 1,
+                                 max_stages=jnp.maximum(st.max_stages, ns))
+                return c._replace(st=s2, tau=tau_b, ev=eb, err_prev=jnp.maximum(err, 1e-10),
+                                  h_prev=h, acc=a, done=last), st.v, jnp.asarray(False)
+
+            def on_reject(c):
+                s2 = st._replace(rejected=st.rejected + 1)
+                # an error far above the tolerance: possibly an unstable mode (ρ too
+                # small); restart the power iteration from the error vector, which
+                # that mode dominates, and let ρ only grow
+                guard = rho_guard & (err > GUARD_RATIO)
+                v = jnp.where(guard, evec, st.v)
+                return c._replace(st=s2._replace(since=jnp.where(guard, RHO_EVERY, st.since))
+                                  ), v, guard
+
+            c, v_seed, grow = jax.lax.cond(accept, on_accept, on_reject, c)
+
+            def probe(c):
+                s2 = c.st
+                lam, v = power_lambda(s2.s, s2.pairs, sys1, c.ev.gamma, c.ev.fz, v_seed,
+                                      RHO_ITERS)
+                rho = jnp.maximum(RHO_SAFETY * rho_scale * lam, 1e-6)
+                rho = jnp.where(grow, jnp.maximum(rho, s2.rho), rho)
+                return c._replace(st=s2._replace(rho=rho, v=v, since=jnp.zeros_like(s2.since),
+                                                 nfev=s2.nfev + RHO_ITERS))
+
+            c = jax.lax.cond(c.st.since >= RHO_EVERY, probe, lambda c: c, c)
+            return c._replace(fault=c.fault | fault)
+
+        c = jax.lax.while_loop(cond, body, c0)
+        out = c.st._replace(step=st.step + nsteps)
+        return out, c.acc, c.fault
+
+    return Stepper(init, advance)
+
+
+def from_config(n_step: int, dt_eff: float, lp: ListParams, config) -> Stepper:
+    """Factory used by :func:`jamshear.run.run` (``config`` is a ``RunConfig``)."""
+    return rkc(n_step, dt_eff, lp, config.atol)
