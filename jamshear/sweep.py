@@ -23,6 +23,8 @@ TOML keys (all under ``[sweep]``; unknown keys are errors)::
     record_phases = 256     # optional
     skin = 0.3              # optional
     dynamics = "overdamped" # optional
+    integrator = "euler"    # optional: "euler" | "rkc" (adaptive, docs/integrators.md)
+    atol = 1e-8             # optional: rkc tolerance on positions [d0]
     batch_size = 64         # optional: most samples per batch
     checkpoint_interval = 300.0  # optional [s]
     [sweep.packings]        # optional: existing packing files, key = φ as a string
@@ -43,7 +45,7 @@ from jamshear.io import FileFormatError, Packings, open_h5, read_attrs, write_h5
 _KEYS = {
     "n": int, "phi": list, "gamma0": list, "omega": list, "samples": int, "seed": int,
     "cycles": int, "dt": float, "K": int, "record_cycles": int, "record_phases": int,
-    "skin": float, "dynamics": str, "batch_size": int, "checkpoint_interval": float,
+    "skin": float, "dynamics": str, "integrator": str, "atol": float, "batch_size": int, "checkpoint_interval": float,
     "packings": dict,
 }
 _REQUIRED = ("n", "phi", "gamma0", "omega")
@@ -63,6 +65,8 @@ class SweepConfig(NamedTuple):
     record_phases: int | None = None
     skin: float = 0.3
     dynamics: str = "overdamped"
+    integrator: str = "euler"
+    atol: float = 1e-8
     batch_size: int = 64
     checkpoint_interval: float = 300.0
     packings: tuple = ()  # ((phi, path), ...)
@@ -223,7 +227,8 @@ def execute(root, cfg: SweepConfig, part: int = 0, parts: int = 1, progress=True
         rc = R.make_config(g0, task.omega, samples=len(g0), dt=cfg.dt, cycles=cfg.cycles,
                            K=cfg.K, record_cycles=cfg.record_cycles,
                            record_phases=cfg.record_phases, skin=cfg.skin,
-                           dynamics=cfg.dynamics)
+                           dynamics=cfg.dynamics, integrator=cfg.integrator,
+                           atol=cfg.atol)
         ckpt = Path(str(out) + ".ckpt")
         log(f"part {part}/{parts}: omega={task.omega:g} batch {task.batch} "
             f"({len(g0)} samples){' (resuming)' if ckpt.exists() else ''}")
@@ -259,7 +264,8 @@ def merge_ready(root, cfg: SweepConfig, log=print) -> list[Path]:
 
 
 _SHARED = {"trajectory/theta"}
-_MUST_MATCH = ("omega", "dt", "dt_eff", "steps_per_cycle", "cycles", "K", "dynamics", "N",
+_MUST_MATCH = ("omega", "dt", "dt_eff", "steps_per_cycle", "cycles", "K", "dynamics",
+               "integrator", "atol", "N",
                "record_cycles", "record_phases")
 
 

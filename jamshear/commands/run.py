@@ -38,6 +38,13 @@ def register(sub) -> argparse.ArgumentParser:
     p.add_argument("--dynamics", choices=("overdamped", "underdamped"), default="overdamped",
                    help="equations of motion: overdamped Euler (SPEC §2, default) or "
                    "underdamped SLLOD + normal dashpot, leapfrog (SPEC §9)")
+    p.add_argument("--integrator", choices=("euler", "rkc"), default="euler",
+                   help="overdamped time stepper: the paper's fixed-step Euler scheme "
+                   "(default) or adaptive RKC2 to --atol (docs/integrators.md; dt then "
+                   "sets only the phase grid of chunk ends and recorded phases)")
+    p.add_argument("--atol", type=float, default=1e-8,
+                   help="rkc: absolute tolerance on positions, 0 < atol < 1e-3 [d0] "
+                   "(default 1e-8)")
     p.add_argument("--mass", type=float, default=1.0,
                    help="particle mass m > 0 (underdamped; default 1)")
     p.add_argument("--eta", type=float, default=None,
@@ -82,7 +89,7 @@ def run(args) -> int:
         args.gamma0, args.omega, samples=pk.n_samples, dt=args.dt, cycles=args.cycles,
         K=args.K, record_cycles=args.record_cycles, record_phases=args.record_phases,
         skin=args.skin, chunk_steps=args.chunk_steps, dynamics=args.dynamics,
-        mass=args.mass, eta=args.eta,
+        mass=args.mass, eta=args.eta, integrator=args.integrator, atol=args.atol,
     )
     ckpt = check_output_path(args.checkpoint or (str(out) + ".ckpt"), "--checkpoint")
     if ckpt.resolve() == out.resolve():
