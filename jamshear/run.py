@@ -11,6 +11,7 @@ uninterrupted one (bit-identical results).
 
 from __future__ import annotations
 
+import functools
 import os
 import signal
 import time
@@ -242,9 +243,23 @@ def _make_chunk_rkc(n_step: int, dt_eff: float, lp: ListParams, config: RunConfi
     phase target (grid steps of ``Δt_eff``): each sample, in turn (``lax.map``), takes its
     own RKC2 steps until it reaches the target exactly. ``finite`` is false also when a
     sample's step size collapsed (:data:`jamshear.dynamics.rkc.H_MIN`)."""
+    if mesh is None:
+        return _rkc_chunk_cached(n_step, dt_eff, lp, config.atol, measure)
+    return _shard_over_batch(_rkc_chunk(n_step, dt_eff, lp, config.atol, measure, mesh),
+                             mesh)
+
+
+@functools.lru_cache(maxsize=16)
+def _rkc_chunk_cached(n_step, dt_eff, lp, atol, measure):
+    """Runs of the same schedule, list size and tolerance share one compilation (the
+    adaptive chunk compiles for ~20 s; per-sample values travel in its arguments)."""
+    return jax.jit(_rkc_chunk(n_step, dt_eff, lp, atol, measure))
+
+
+def _rkc_chunk(n_step, dt_eff, lp, atol, measure, mesh=None):
     from jamshear.dynamics import rkc
 
-    stepper = rkc.from_config(n_step, dt_eff, lp, config)
+    stepper = rkc.stepper(n_step, dt_eff, lp, atol)
 
     def chunk(state, acc, system: System, nsteps):
         step = state.step
@@ -264,9 +279,7 @@ def _make_chunk_rkc(n_step: int, dt_eff: float, lp: ListParams, config: RunConfi
             overflow = jax.lax.pmax(overflow.astype(jnp.int32), "batch") > 0
         return state, acc, finite, overflow
 
-    if mesh is None:
-        return jax.jit(chunk)
-    return _shard_over_batch(chunk, mesh)
+    return chunk
 
 
 def _factory(config: RunConfig):

@@ -61,6 +61,7 @@ Observables on variable steps (per accepted step from ``t_a`` to ``t_b``; docs/i
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
@@ -384,6 +385,12 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
     return Stepper(init, advance)
 
 
+@functools.lru_cache(maxsize=16)
+def stepper(n_step: int, dt_eff: float, lp: ListParams, atol: float) -> Stepper:
+    """:func:`rkc` with default options, one per schedule (its jitted ``init`` is shared)."""
+    return rkc(n_step, dt_eff, lp, atol)
+
+
 def from_config(n_step: int, dt_eff: float, lp: ListParams, config) -> Stepper:
     """Factory used by :func:`jamshear.run.run` (``config`` is a ``RunConfig``)."""
-    return rkc(n_step, dt_eff, lp, config.atol)
+    return stepper(n_step, dt_eff, lp, config.atol)

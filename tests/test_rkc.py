@@ -1,0 +1,272 @@
+"""The adaptive RKC2 integrator (jamshear.dynamics.rkc) against independent numbers:
+the method's stability polynomial and order on y' = λy, the reference packing's Hessian
+spectrum, the Δt → 0 limit of the Euler scheme (Richardson from Δt and Δt/2), the exact
+linear response, the energy balance, and its own invariants (batch = one by one, resume
+bit-identical)."""
+
+import math
+import os
+import signal
+
+import numpy as np
+import pytest
+
+from jamshear import run as R
+from jamshear.checks import ParameterError
+from jamshear.dynamics import rkc
+from jamshear.io import Packings
+
+
+def _pk(ref, copies=1):
+    return Packings(np.repeat(ref["positions"][None], copies, 0),
+                    np.repeat(ref["diameters"][None], copies, 0),
+                    np.full(copies, ref["L"]), np.full(copies, 0.87))
+
+
+def _run(pk, g0, omega, integrator="rkc", **kw):
+    kw.setdefault("record_cycles", 0)
+    cfg = R.make_config(g0, omega, samples=pk.n_samples, integrator=integrator, **kw)
+    return R.run(pk, cfg, progress=False)
+
+
+# ------------------------------------------------------------------ the method itself
+
+
+def _rkc_step_linear(z, s):
+    """One RKC2 step of y' = λy, y0 = 1, h λ = z (the stability polynomial R_s(z))."""
+    mu, nu, mut, gt, _ = rkc.coefficients(s)
+    y = [1.0, 1.0 + mut[1] * z]
+    for j in range(2, s + 1):
+        y.append((1 - mu[j] - nu[j]) + mu[j] * y[-1] + nu[j] * y[-2] + mut[j] * z * y[-1]
+                 + gt[j] * z)
+    return y[-1]
+
+
+@pytest.mark.parametrize("s", [2, 3, 10, 40, 160])
+def test_stability_interval_covers_the_stage_rule(s):
+    """|R_s(z)| ≤ 1 on [−β, 0] with β ≥ what s = 1 + ⌊√(1 + 1.54 hρ)⌋ allows
+    (hρ < ((s−1)² − 1)/1.54), and R_s(z) = 1 + z + z²/2 + O(z³) (second order)."""
+    zmax = max(((s - 1) ** 2 - 1) / 1.54, 1.9)
+    z = -np.linspace(0, zmax, 20001)
+    R_ = _rkc_step_linear(z, s)  # vectorised over z
+    assert np.all(np.abs(R_) <= 1 + 1e-12)
+    e1 = abs(_rkc_step_linear(-1e-2, s) - math.exp(-1e-2))
+    e2 = abs(_rkc_step_linear(-2e-2, s) - math.exp(-2e-2))
+    assert 6 < e2 / e1 < 10  # the z³ term: third-order local error
+
+
+def test_stage_rule():
+    assert int(rkc.stages_for(1e-3, 6.0)) == 2
+    assert int(rkc.stages_for(314.0, 7.0)) == 1 + int(math.sqrt(1 + 1.54 * 314 * 7))
+
+
+def test_atol_and_integrator_refused_with_a_clear_message():
+    for bad in (0.0, -1e-8, 1e-3, 0.1, float("nan")):
+        with pytest.raises(ParameterError, match=r"atol=.* is outside \(0, 0.001\)"):
+            R.make_config(0.01, 1e-2, samples=1, integrator="rkc", atol=bad)
+    with pytest.raises(ParameterError, match="integrator='rk4' is not one of"):
+        R.make_config(0.01, 1e-2, samples=1, integrator="rk4")
+    with pytest.raises(ParameterError, match="needs dynamics='overdamped'"):
+        R.make_config(0.01, 1e-2, samples=1, integrator="rkc", dynamics="underdamped")
+    cfg = R.make_config(0.01, 1e-2, samples=1)
+    assert cfg.integrator == "euler" and cfg.atol == R.DEFAULT_ATOL
+
+
+def test_stiffness_bound_against_the_reference_spectrum(reference_packing):
+    """ρ at the start: 1.2 × the power-iteration λ_max, to be compared with the
+    independent dense-Hessian λ_max of the reference packing (5.8515 k/ζ)."""
+    import jax.numpy as jnp
+
+    from jamshear.dynamics.overdamped import ListParams, System
+
+    ref = reference_packing
+    lam = ref["ref"]["static"]["lambda_max"]
+    L = ref["L"]
+    s0 = jnp.asarray(ref["positions"] / L)[None]
+    sysm = System(jnp.array([L]), jnp.asarray(ref["diameters"])[None], jnp.array([0.01]),
+                  jnp.ones(1), jnp.ones(1))
+    st = rkc.rkc(1000, 0.05, ListParams(1.0, 0.3, 1024), 1e-8).init(s0, sysm)
+    rho = float(st.rho[0])
+    assert lam <= rho <= 1.2 * lam * (1 + 1e-3), (rho, lam)
+
+
+# ------------------------------------------------------------------ engine invariants
+# ω = 0.2 (629 grid steps per cycle): runs compile once (cached) and take seconds.
+
+KW = dict(cycles=2, record_phases=32, chunk_steps=100)
+
+
+@pytest.fixture(scope="module")
+def small(reference_packing):
+    pk = _pk(reference_packing, 2)
+    both = _run(pk, [2e-3, 2e-2], 0.2, **KW)
+    one = [_run(pk.select([b]), g, 0.2, **KW) for b, g in enumerate([2e-3, 2e-2])]
+    return pk, both, one
+
+
+def test_batch_of_mixed_gamma0_equals_one_by_one(small):
+    _, both, one = small
+    for key in ["G_storage_n", "G_loss_n", "fourier/a", "fourier/b", "fourier/R",
+                "strobe_positions", "N_cc", "integrator/force_evaluations",
+                "integrator/accepted_steps"]:
+        joined = np.concatenate([o["data"][key] for o in one])
+        np.testing.assert_array_equal(both["data"][key], joined, err_msg=key)
+    a = both["attrs"]
+    assert a["integrator"] == "rkc" and a["atol"] == R.DEFAULT_ATOL
+    assert "rkc2" in a["scheme"]
+    d = both["data"]
+    # each sample took its own steps: the larger amplitude needs more evaluations
+    assert d["integrator/force_evaluations"][1] > d["integrator/force_evaluations"][0]
+
+
+def test_variable_step_energy_balance(small):
+    """W = D + ΔU per cycle with trapezoid work and dissipation (Euler's left-point
+    bookkeeping closes only to O(Δt): ~1e-3 at Δt = 0.05, tests/test_run.py)."""
+    d = small[1]["data"]
+    W, D = d["energy/work"], d["energy/dissipated"]
+    dU = np.diff(d["energy/potential"], axis=1)
+    np.testing.assert_array_less(np.abs(W - D - dU) / D, 1e-5)
+
+
+def test_rkc_matches_the_euler_limit_at_high_frequency(reference_packing, small):
+    """ω = 0.2, γ0 = 2e-3 and 2e-2: G'_n, G''_n, Fourier coefficients and N_cc against
+    the Δt → 0 limit of jamshear's Euler scheme (Richardson: 2 E(Δt/2) − E(Δt)); RKC
+    must be at least as close as Euler Δt = 0.05 is."""
+    pk, both, _ = small
+    e1 = _run(pk, [2e-3, 2e-2], 0.2, integrator="euler", dt=0.05, **KW)["data"]
+    e2 = _run(pk, [2e-3, 2e-2], 0.2, integrator="euler", dt=0.025, **KW)["data"]
+    d = both["data"]
+    for key in ("G_storage_n", "G_loss_n", "fourier/a", "fourier/b"):
+        lim = 2 * e2[key] - e1[key]
+        err_rkc = np.max(np.abs(d[key] - lim))
+        err_euler = np.max(np.abs(e1[key] - lim))
+        assert err_rkc <= err_euler, (key, err_rkc, err_euler)
+    # contacts that open and close: counted at every stage, as Euler counts every step
+    n_e = e2["N_cc"].astype(float)
+    assert n_e[1] > 10
+    np.testing.assert_allclose(d["N_cc"], n_e, rtol=0.1, atol=2)
+
+
+def test_resume_is_bit_identical(reference_packing, small, tmp_path, monkeypatch):
+    pk, _, one = small
+    pk = pk.select([1])
+    cfg = R.make_config(2e-2, 0.2, samples=1, integrator="rkc", record_cycles=0, **{
+        k: v for k, v in KW.items()})
+    ref = R.run(pk, cfg, progress=False)
+    ckpt = tmp_path / "r.ckpt"
+    calls = {"n": 0}
+    real = R.save_checkpoint
+
+    def save_then_signal(*a, **k):
+        real(*a, **k)
+        calls["n"] += 1
+        if calls["n"] == 5:  # mid-cycle 1
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    monkeypatch.setattr(R, "save_checkpoint", save_then_signal)
+    with pytest.raises(R.Interrupted):
+        R.run(pk, cfg, progress=False, checkpoint=ckpt, checkpoint_interval=0.0)
+    monkeypatch.setattr(R, "save_checkpoint", real)
+    res = R.run(pk, cfg, progress=False, checkpoint=ckpt, resume=True)
+    for key, v in ref["data"].items():
+        np.testing.assert_array_equal(res["data"][key], v, err_msg=key)
+
+
+# ------------------------------------------------------------------ long validations
+
+
+def _limit(pk, g0, omega, cycles, keys):
+    e1 = _run(pk, g0, omega, integrator="euler", dt=0.05, cycles=cycles)["data"]
+    e2 = _run(pk, g0, omega, integrator="euler", dt=0.025, cycles=cycles)["data"]
+    return e1, {k: 2 * e2[k] - e1[k] for k in keys}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("omega, cycles", [(1e-2, 2), (1e-3, 1)])
+def test_paper_frequencies_against_the_euler_limit(reference_packing, omega, cycles):
+    """Reference packing, γ0 = 0.01: G'_n, G''_n, dr and Fourier coefficients of RKC
+    (atol 1e-8) at least as close to Euler's Δt → 0 limit as Euler Δt = 0.05."""
+    pk = _pk(reference_packing)
+    keys = ("G_storage_n", "G_loss_n", "fourier/a", "fourier/b", "dr")
+    e1, lim = _limit(pk, 0.01, omega, cycles, keys)
+    d = _run(pk, 0.01, omega, cycles=cycles)["data"]
+    for key in keys:
+        err_rkc = np.max(np.abs(d[key] - lim[key]))
+        err_euler = np.max(np.abs(e1[key] - lim[key]))
+        assert err_rkc <= err_euler, (key, err_rkc, err_euler)
+    assert d["integrator/force_evaluations"][0] < e1["integrator/force_evaluations"][0]
+
+
+@pytest.mark.slow
+def test_linear_response_closer_than_euler(reference_packing):
+    """γ0 = 1e-6, ω = 1e-2, cycle 3 from rest: the exact linear response (independent
+    Hessian code); Euler Δt = 0.05 is 1e-5 (G') and 1.6e-4 (G'') off."""
+    lr = reference_packing["ref"]["linear_response_cycle3_from_rest"]
+    pk = _pk(reference_packing)
+    d = _run(pk, 1e-6, 1e-2, cycles=3)["data"]
+    e = _run(pk, 1e-6, 1e-2, integrator="euler", cycles=3)["data"]
+    for key, j in (("G_storage", 0), ("G_loss", 0)):
+        exact = lr[key][j]
+        assert abs(d[key][0] - exact) < abs(e[key][0] - exact), key
+        assert abs(d[key][0] - exact) < 1e-5 * abs(exact) * 10
+
+
+@pytest.mark.slow
+def test_energy_balance_on_a_plastic_sample(reference_packing):
+    pk = _pk(reference_packing)
+    d = _run(pk, 0.08, 1e-2, cycles=2)["data"]
+    assert d["dr"][0, -1] > 1e-3  # plastic
+    W, D = d["energy/work"][0], d["energy/dissipated"][0]
+    dU = np.diff(d["energy/potential"][0])
+    np.testing.assert_array_less(np.abs(W - D - dU) / D, 1e-4)
+
+
+@pytest.mark.slow
+def test_errors_fall_with_atol(reference_packing):
+    """Global error against a tight run (atol 1e-11): ∝ atol^p with p ≈ 2/3 (per-step
+    control of a second-order method: local error ∝ h³, steps ∝ atol^(−1/3))."""
+    pk = _pk(reference_packing)
+    tight = _run(pk, 0.01, 1e-2, cycles=1, atol=1e-11)["data"]
+    errs = []
+    for atol in (1e-6, 1e-8):
+        d = _run(pk, 0.01, 1e-2, cycles=1, atol=atol)["data"]
+        errs.append(np.max(np.abs(d["G_storage_n"][0, :2] - tight["G_storage_n"][0, :2])))
+    p = math.log10(errs[0] / errs[1]) / 2
+    assert 0.4 < p < 1.2, (errs, p)
+
+
+@pytest.mark.slow
+def test_too_small_rho_is_caught_by_the_guard(reference_packing):
+    """ρ deliberately 5× too small: without the guard the run is unstable (errors grow
+    until steps collapse or results are wrong); with it the result stays close to the
+    honest run's."""
+    import jax
+    import jax.numpy as jnp
+
+    from jamshear import accumulate as A
+    from jamshear.dynamics.overdamped import ListParams, System
+
+    ref = reference_packing
+    L = ref["L"]
+    s0 = jnp.asarray(ref["positions"] / L)[None]
+    sysm = System(jnp.array([L]), jnp.asarray(ref["diameters"])[None], jnp.array([0.01]),
+                  jnp.ones(1), jnp.ones(1))
+    lp = ListParams(1.0, 0.3, 1024)
+    n_step = R.oscillation(1e-3, 0.05, 1).steps_per_cycle
+    dt = 2 * math.pi / (1e-3 * n_step)
+    out = {}
+    for name, kw in [("honest", {}), ("guarded", dict(rho_scale=0.2)),
+                     ("unguarded", dict(rho_scale=0.2, rho_guard=False))]:
+        st = rkc.rkc(n_step, dt, lp, 1e-8, **kw)
+        state = st.init(s0, sysm)
+        acc = A.init(1, s0.shape[1], lp.capacity, 5)
+        one = jax.tree.map(lambda a: a[0] if jnp.ndim(a) else a, (state, acc, sysm))
+        f = jax.jit(lambda s, a, y: st.advance(s, a, y, n_step // 8, False))
+        o, a, fault = f(*one)
+        out[name] = (np.asarray(o.s), int(o.rejected), bool(fault), float(o.rho))
+    ok = out["honest"][0]
+    d_guard = np.max(np.abs(out["guarded"][0] - ok)) * L
+    assert d_guard < 1e-5 and not out["guarded"][2]
+    d_unguard = (np.max(np.abs(out["unguarded"][0] - ok)) * L
+                 if np.all(np.isfinite(out["unguarded"][0])) else np.inf)
+    assert out["unguarded"][1] > 3 * out["guarded"][1] or d_unguard > 10 * d_guard, out
