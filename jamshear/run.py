@@ -244,16 +244,19 @@ def _make_chunk_rkc(n_step: int, dt_eff: float, lp: ListParams, config: RunConfi
     own RKC2 steps until it reaches the target exactly. ``finite`` is false also when a
     sample's step size collapsed (:data:`jamshear.dynamics.rkc.H_MIN`)."""
     if mesh is None:
-        return _rkc_chunk_cached(n_step, dt_eff, lp, config.atol, measure)
+        f = _rkc_chunk_cached(n_step, dt_eff, lp, config.atol)
+        return lambda state, acc, system, nsteps: f(state, acc, system, nsteps,
+                                                    jnp.asarray(measure))
     return _shard_over_batch(_rkc_chunk(n_step, dt_eff, lp, config.atol, measure, mesh),
                              mesh)
 
 
 @functools.lru_cache(maxsize=16)
-def _rkc_chunk_cached(n_step, dt_eff, lp, atol, measure):
-    """Runs of the same schedule, list size and tolerance share one compilation (the
-    adaptive chunk compiles for ~20 s; per-sample values travel in its arguments)."""
-    return jax.jit(_rkc_chunk(n_step, dt_eff, lp, atol, measure))
+def _rkc_chunk_cached(n_step, dt_eff, lp, atol):
+    """Runs of the same schedule, list size and tolerance share one compilation, and
+    ``measure`` is an argument (the adaptive chunk compiles for ~20 s; per-sample
+    values travel in its arguments)."""
+    return jax.jit(_rkc_chunk(n_step, dt_eff, lp, atol, None))
 
 
 def _rkc_chunk(n_step, dt_eff, lp, atol, measure, mesh=None):
@@ -261,12 +264,12 @@ def _rkc_chunk(n_step, dt_eff, lp, atol, measure, mesh=None):
 
     stepper = rkc.stepper(n_step, dt_eff, lp, atol)
 
-    def chunk(state, acc, system: System, nsteps):
+    def chunk(state, acc, system: System, nsteps, measure_=measure):
         step = state.step
 
         def one(args):
             st, ac, sy = args
-            st, ac, fault = stepper.advance(st._replace(step=step), ac, sy, nsteps, measure)
+            st, ac, fault = stepper.advance(st._replace(step=step), ac, sy, nsteps, measure_)
             return st._replace(step=jnp.zeros((), step.dtype)), ac, fault
 
         per = (state._replace(step=jnp.zeros((state.s.shape[0],), step.dtype)), acc, system)

@@ -128,6 +128,7 @@ def test_variable_step_energy_balance(small):
     np.testing.assert_array_less(np.abs(W - D - dU) / D, 1e-5)
 
 
+@pytest.mark.slow  # two Euler compilations
 def test_rkc_matches_the_euler_limit_at_high_frequency(reference_packing, small):
     """ω = 0.2, γ0 = 2e-3 and 2e-2: G'_n, G''_n, Fourier coefficients and N_cc against
     the Δt → 0 limit of jamshear's Euler scheme (Richardson: 2 E(Δt/2) − E(Δt)); RKC

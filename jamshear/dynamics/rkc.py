@@ -239,7 +239,7 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
 
     init = jax.jit(init)
 
-    def advance(st, acc, sys1: System, nsteps, measure: bool):
+    def advance(st, acc, sys1: System, nsteps, measure):
         """One sample (no batch axis): ``st`` fields without B, ``acc`` likewise."""
         Kh = acc.sum_sin.shape[-1]
         theta0 = (2 * jnp.pi / n_step) * jnp.mod(st.step, n_step)
@@ -301,7 +301,7 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
                 ym1, ym2, prev, tog, bad = sc
                 g = gamma_at(c.tau + co[4, j - 1] * h)
                 e = evaluate(ym1, st.pairs, sys1, g)
-                if measure and stage_contacts:
+                if stage_contacts:
                     tog = tog + (e.contact != prev).astype(jnp.int32)
                     prev = e.contact
                 bad = bad | P.needs_rebuild(st.pairs, ym1, sys1.L, g, lp.r_cut, lp.skin)
@@ -312,8 +312,7 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
             ys, _, prev, tog, bad = jax.lax.fori_loop(
                 2, ns + 1, stage, (y1, y0, c.ev.contact, tog0, jnp.asarray(False)))
             eb = evaluate(ys, st.pairs, sys1, gamma_at(tau_b))
-            if measure:
-                tog = tog + (eb.contact != prev).astype(jnp.int32)
+            tog = tog + (eb.contact != prev).astype(jnp.int32)
             bad = bad | P.needs_rebuild(st.pairs, ys, sys1.L, eb.gamma, lp.r_cut, lp.skin)
             evec = sys1.L * (12.0 * (y0 - ys) + 6.0 * h * (f0 + eb.v)) / 15.0
             err = jnp.sqrt(jnp.mean(evec * evec)) / atol  # ≤ 1: accept
@@ -343,12 +342,18 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
                 a = A.update_stress_weighted(a, eb.sigma, sb, cb, wb)
                 a = a._replace(sum_diag=a.sum_diag + jnp.stack(
                     [work, diss, jnp.zeros_like(work)]))
-                if measure:
+
+                def measured(a):  # the measured cycle's trajectory, pair and contact sums
                     a = A.update_trajectory_weighted(a, sys1.L * y0, sa, ca, wa)
                     a = A.update_trajectory_weighted(a, sys1.L * ys, sb, cb, wb)
                     a = A.update_pair_stress(a, wa * c.ev.psig, sa[0], ca[0])
                     a = A.update_pair_stress(a, wb * eb.psig, sb[0], cb[0])
-                    a = a._replace(toggles=a.toggles + tog, prev_contact=eb.contact)
+                    return a._replace(toggles=a.toggles + tog, prev_contact=eb.contact)
+
+                if isinstance(measure, bool):
+                    a = measured(a) if measure else a
+                else:  # traced: one compilation serves both kinds of cycle
+                    a = jax.lax.cond(measure, measured, lambda a: a, a)
                 s2 = st._replace(s=ys, since=st.since + 1, accepted=st.accepted + 1,
                                  max_stages=jnp.maximum(st.max_stages, ns))
                 return c._replace(st=s2, tau=tau_b, ev=eb, err_prev=jnp.maximum(err, 1e-10),
