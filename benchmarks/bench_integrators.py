@@ -24,6 +24,7 @@ import argparse
 import json
 import math
 import time
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -37,7 +38,8 @@ from jamshear import run as R  # noqa: E402
 from jamshear.analysis import moduli as M  # noqa: E402
 from jamshear.dynamics.overdamped import ListParams, System  # noqa: E402
 
-REF = "../shared/reference/packing_N256_phi087.npz"
+REF = str(Path(__file__).resolve().parents[2] / "shared" / "reference"
+          / "packing_N256_phi087.npz")
 
 
 def setup(path, g0):

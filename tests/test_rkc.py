@@ -271,3 +271,44 @@ def test_too_small_rho_is_caught_by_the_guard(reference_packing):
     d_unguard = (np.max(np.abs(out["unguarded"][0] - ok)) * L
                  if np.all(np.isfinite(out["unguarded"][0])) else np.inf)
     assert out["unguarded"][1] > 3 * out["guarded"][1] or d_unguard > 10 * d_guard, out
+
+
+@pytest.mark.slow
+def test_two_host_devices_equal_one(reference_packing, tmp_path):
+    """The sample axis sharded over 2 host devices gives the 1-device numbers (each
+    sample's loop is the same program; only the flags are reduced across devices)."""
+    import subprocess
+    import sys
+    import textwrap
+
+    np.savez(tmp_path / "p.npz", positions=reference_packing["positions"],
+             diameters=reference_packing["diameters"], L=reference_packing["L"])
+    script = textwrap.dedent("""
+        import sys, jax, numpy as np
+        jax.config.update("jax_enable_x64", True)
+        from jamshear import run as R
+        from jamshear.io import Packings
+        d = np.load(sys.argv[1])
+        pk = Packings(np.repeat(d["positions"][None], 2, 0),
+                      np.repeat(d["diameters"][None], 2, 0), np.full(2, float(d["L"])),
+                      np.full(2, 0.87))
+        cfg = R.make_config([2e-3, 2e-2], 0.2, samples=2, cycles=1, record_cycles=0,
+                            integrator="rkc")
+        res = R.run(pk, cfg, progress=False)
+        np.savez(sys.argv[2], devices=res["attrs"]["devices"], G=res["data"]["G_storage_n"],
+                 Gpp=res["data"]["G_loss_n"], a=res["data"]["fourier/a"],
+                 nfev=res["data"]["integrator/force_evaluations"])
+    """)
+    out = {}
+    for n_dev in (1, 2):
+        env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+        if n_dev == 2:
+            env["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2"
+        f = tmp_path / f"d{n_dev}.npz"
+        r = subprocess.run([sys.executable, "-c", script, str(tmp_path / "p.npz"), str(f)],
+                           env=env, capture_output=True, text=True, timeout=1200)
+        assert r.returncode == 0, r.stderr
+        out[n_dev] = np.load(f)
+    assert int(out[2]["devices"]) == 2
+    for k in ("G", "Gpp", "a", "nfev"):
+        np.testing.assert_array_equal(out[2][k], out[1][k], err_msg=k)
