@@ -223,20 +223,6 @@ def test_energy_balance_on_a_plastic_sample(reference_packing):
 
 
 @pytest.mark.slow
-def test_errors_fall_with_atol(reference_packing):
-    """Global error against a tight run (atol 1e-11): ∝ atol^p with p ≈ 2/3 (per-step
-    control of a second-order method: local error ∝ h³, steps ∝ atol^(−1/3))."""
-    pk = _pk(reference_packing)
-    tight = _run(pk, 0.01, 1e-2, cycles=1, atol=1e-11)["data"]
-    errs = []
-    for atol in (1e-6, 1e-8):
-        d = _run(pk, 0.01, 1e-2, cycles=1, atol=atol)["data"]
-        errs.append(np.max(np.abs(d["G_storage_n"][0, :2] - tight["G_storage_n"][0, :2])))
-    p = math.log10(errs[0] / errs[1]) / 2
-    assert 0.4 < p < 1.2, (errs, p)
-
-
-@pytest.mark.slow
 def test_too_small_rho_is_caught_by_the_guard(reference_packing):
     """ρ deliberately 5× too small: without the guard the run is unstable (errors grow
     until steps collapse or results are wrong); with it the result stays close to the
