@@ -76,6 +76,10 @@ class RunResult:
     aqs_iterations: Opt = None  # (S, C) [1]
     aqs_max_force: Opt = None  # (S,) [k d0]
     sample_index: Opt = None  # (S,) [1] sweeps: index in the packing file
+    integrator_force_evaluations: Opt = None  # (S,) [1] force evaluations of the run
+    integrator_accepted_steps: Opt = None  # (S,) [1] accepted time steps
+    integrator_rejected_steps: Opt = None  # (S,) [1] rejected time steps (RKC)
+    integrator_max_stages: Opt = None  # (S,) [1] most stages in one step (Euler: 1)
     extra: dict = dataclasses.field(default_factory=dict)  # datasets not in the schema
 
     # ------------------------------------------------------------ construction

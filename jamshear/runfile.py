@@ -75,7 +75,7 @@ def unpack(arrays, state_cls):
 
 
 def results(state, acc, tracker, system, config, osc, lp, packings, phash, meta,
-            scheme) -> RunResult:
+            scheme, stats=None) -> RunResult:
     """The :class:`RunResult` of an oscillatory run from its final stepper state, the
     accumulators and the per-cycle records."""
     n_step, K = osc.steps_per_cycle, config.K
@@ -107,6 +107,13 @@ def results(state, acc, tracker, system, config, osc, lp, packings, phash, meta,
         "skin": config.skin, "pair_capacity": lp.capacity, "record_cycles": config.record_cycles,
         "record_phases": config.record_phases, "packing_hash": phash,
     }
+    # time integrator: name, tolerance (rkc only) and per-sample step statistics
+    # (jamshear.oscillatory.integrator_stats; docs/integrators.md)
+    attrs["integrator"] = getattr(config, "integrator", "euler")
+    if attrs["integrator"] == "rkc":
+        attrs["atol"] = config.atol
+    for k, v in (stats or {}).items():
+        data[f"integrator/{k}"] = np.asarray(v)
     return assemble(data, attrs, packings, g0, meta)
 
 

@@ -138,6 +138,14 @@ RUN = (
     _D("gamma0", "float64", "(S,)", "1", "strain amplitude γ0 per sample"),
     _D("sample_index", "int64", "(S,)", "1",
        "sweeps only: index of the sample in its packing file", False),
+    _D("integrator/force_evaluations", "int64", "(S,)", "1",
+       "force evaluations of the whole run (Euler: one per step; RKC: its stages)", False),
+    _D("integrator/accepted_steps", "int64", "(S,)", "1",
+       "accepted time steps of the whole run", False),
+    _D("integrator/rejected_steps", "int64", "(S,)", "1",
+       "rejected time steps (RKC error control; Euler: 0)", False),
+    _D("integrator/max_stages", "int64", "(S,)", "1",
+       "most force evaluations in one step (RKC stages; Euler: 1)", False),
 )
 
 ANALYSIS = (
