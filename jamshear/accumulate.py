@@ -1,4 +1,4 @@
-"""Streaming accumulators of the oscillatory run (SPEC §5–7): nothing grows with steps.
+"""Streaming accumulators of the oscillatory run (docs/model.md §5–7): nothing grows with steps.
 
 Every cycle: ``Σ_n σ(θ_n) sin kθ_n`` and ``Σ_n σ(θ_n) cos kθ_n`` for k = 1..K over the
 cycle's ``n_step`` uniform phases (rectangle rule, spectrally accurate for periodic

@@ -1,4 +1,4 @@
-"""Athermal quasi-static (AQS) oscillatory shear (SPEC §11; the ω → 0 limit).
+"""Athermal quasi-static (AQS) oscillatory shear (docs/model.md §11; the ω → 0 limit).
 
 Protocol. Strain steps along ``γ_m = γ0 sin θ_m``, ``θ_m = 2π m / M`` (``M`` steps per
 cycle), for ``n_c`` cycles, starting from the packing minimised at γ = 0. One step:

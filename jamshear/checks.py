@@ -57,7 +57,7 @@ def check_n_particles(n) -> int:
 
 
 def require_x64(allow_float32: bool = False) -> None:
-    """jamshear keeps its state in float64 (SPEC §12); refuse silently-float32 setups.
+    """jamshear keeps its state in float64 (docs/model.md §12); refuse silently-float32 setups.
 
     The library never flips ``jax_enable_x64`` itself: call
     ``jax.config.update("jax_enable_x64", True)`` (or :func:`jamshear.enable_x64`)

@@ -1,4 +1,4 @@
-"""Harmonic contacts over a half pair list: energy, forces, stress, Born term (SPEC §1, §5).
+"""Harmonic contacts over a half pair list: energy, forces, stress, Born term (docs/model.md §1, §5).
 
 Pair energy ``U(r) = k/2 (d_ij − r)² Θ(d_ij − r)``, ``d_ij = (d_i + d_j)/2``, each pair
 once. All functions take fractional positions ``s`` of shape ``(..., N, 2)`` together with

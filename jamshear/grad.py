@@ -1,4 +1,4 @@
-"""Gradients through the simulator (issue 5, Deliver 3; SPEC §10–12).
+"""Gradients through the simulator (issue 5, Deliver 3; docs/model.md §10–12).
 
 Two differentiable pipelines, both pure JAX functions of arrays (jit / grad / vmap):
 

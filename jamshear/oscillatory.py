@@ -1,4 +1,4 @@
-"""The batched, chunked oscillatory-shear runner (engine issue; SPEC §2, §4–7).
+"""The batched, chunked oscillatory-shear runner (engine issue; docs/model.md §2, §4–7).
 
 A batch of S samples (per-sample L, γ0 and diameters; common ω, Δt) advances as one
 flattened system in jitted chunks of many steps (``lax.fori_loop``). Python runs only
@@ -131,9 +131,9 @@ DYNAMICS = {
 LIST_HEADROOM = {"factor": 1.05, "quantum": 64}
 
 SCHEMES = {
-    "overdamped": "euler-fractional (SPEC §2)",
+    "overdamped": "euler-fractional (docs/model.md §2)",
     "rkc": "rkc2-fractional, adaptive (docs/model.md §13, docs/integrators.md)",
-    "underdamped": "SLLOD leapfrog with normal dashpot (SPEC §9)",
+    "underdamped": "SLLOD leapfrog with normal dashpot (docs/model.md §9)",
 }
 
 

@@ -1,4 +1,4 @@
-"""Jammed bidisperse packings by slow compression with relaxation (SPEC §3).
+"""Jammed bidisperse packings by slow compression with relaxation (docs/model.md §3).
 
 Protocol: N/2 disks of diameter d0 and N/2 of d0/1.4 at random positions at a low
 packing fraction ``phi_start`` (default 0.80); the box is rescaled affinely in steps

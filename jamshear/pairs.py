@@ -1,10 +1,10 @@
-"""Half pair lists (each pair once, i < j) for a shearing box (SPEC §12).
+"""Half pair lists (each pair once, i < j) for a shearing box (docs/model.md §12).
 
 A :class:`PairList` holds, per sample, a fixed number ``P`` of candidate pairs whose
 Lees–Edwards separation was below the list radius when the list was built: one radius
 ``r_list`` for all pairs, or (``skin=`` given, what the time loops use) each pair's own
 contact distance plus the skin, ``d_ij + skin`` — LAMMPS's per-type-pair cutoff + skin;
-for the SPEC mixture at φ = 0.87 and skin 0.3 that lists 2907 instead of 3257 pairs of
+for the model's mixture (docs/model.md §1) at φ = 0.87 and skin 0.3 that lists 2907 instead of 3257 pairs of
 N = 1000 (2241 in contact), and every slot costs the pair pass the same.
 Padding slots have ``i = j = N − 1`` and ``mask = False``; pairs are sorted by the key
 ``i N + j`` so that per-pair data can follow a pair across rebuilds

@@ -135,7 +135,7 @@ def fig3_loss(gamma0, Gpp, Gpp_err, Gpp_T, phis, omega, Gpp_omega, Gpp_omega_err
               lin_omega=None, lin_Gpp=None, aqs=None, gamma0_omega=0.01):
     """Paper Fig. 3: (a) ``G''`` in the absorbing state against γ0 per φ with ``G''_T``
     (Eq. 15, open); (b) ``G''`` against ω at φ = 0.87, γ0 = ``gamma0_omega``, with the
-    exact linear response ``G''(ω)`` (∝ ω, Kelvin–Voigt; SPEC §10) and, if given, the
+    exact linear response ``G''(ω)`` (∝ ω, Kelvin–Voigt; docs/model.md §10) and, if given, the
     quasi-static (AQS) value ``aqs`` as a horizontal line.
 
     (a) gamma0 ``(G,)``, Gpp, Gpp_err, Gpp_T ``(P, G)`` (NaN where not absorbing);

@@ -1,4 +1,4 @@
-"""Oscillatory strain schedule and step counts (SPEC §4).
+"""Oscillatory strain schedule and step counts (docs/model.md §4).
 
 ``γ(θ) = γ0 sin θ``, ``θ = ω t``. One cycle is ``2π/(ω Δt)`` steps, which is not an
 integer, so a cycle uses ``n_step = ceil(2π/(ω Δt))`` steps of ``Δt_eff = 2π/(ω n_step)``

@@ -1,4 +1,4 @@
-"""The sheared periodic box and its coordinates (SPEC §2).
+"""The sheared periodic box and its coordinates (docs/model.md §2).
 
 The box is ``B(γ) = L [[1, γ], [0, 1]]``. Particles are stored in *fractional*
 coordinates ``s`` (never wrapped, so ``s`` is also the unwrapped trajectory), the lab

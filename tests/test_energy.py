@@ -1,4 +1,4 @@
-"""Harmonic contacts: energy, forces, stress, pressure, Born term (SPEC §1, §5, §12).
+"""Harmonic contacts: energy, forces, stress, pressure, Born term (docs/model.md §1, §5, §12).
 
 Each identity is checked against something independent of the code under test: finite
 differences, autodiff of the energy, a brute-force NumPy evaluation over all periodic
@@ -93,7 +93,7 @@ def test_born_modulus_is_second_strain_derivative(gamma):
 
 
 def test_grad_wrt_fractional_is_true_gradient():
-    """SPEC §12: ∂U/∂s = Bᵀ ∂U/∂r = −Bᵀ F (not the real-space gradient jax-md's
+    """docs/model.md §12: ∂U/∂s = Bᵀ ∂U/∂r = −Bᵀ F (not the real-space gradient jax-md's
     ``space.transform`` JVP would give), confirmed by finite differences in s."""
     gamma = 0.3
     s, d, L, pl = overlapped(n=20, seed=5, gamma=gamma)

@@ -1,4 +1,4 @@
-"""Linear response (SPEC §10) against the independent dense-Hessian reference, hand-written
+"""Linear response (docs/model.md §10) against the independent dense-Hessian reference, hand-written
 forces, a direct complex solve, and physical facts (Kelvin–Voigt, bounds, invariance)."""
 
 import json
@@ -58,7 +58,7 @@ def test_complex_modulus_against_reference(lr, reference_packing, key, suffix):
 
 
 def test_hessian_and_xi_match_finite_differences_of_forces(reference_packing):
-    """H and Ξ by autodiff through r = B s at γ = 0.05 (B ≠ L·I, SPEC §12) against
+    """H and Ξ by autodiff through r = B s at γ = 0.05 (B ≠ L·I, docs/model.md §12) against
     central differences of the hand-written lab-frame forces."""
     p, gamma = reference_packing, 0.05
     L, n = p["L"], len(p["diameters"])

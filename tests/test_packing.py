@@ -1,4 +1,4 @@
-"""Packings by slow compression (SPEC §3): mechanical equilibrium, exact φ, determinism,
+"""Packings by slow compression (docs/model.md §3): mechanical equilibrium, exact φ, determinism,
 sane contact statistics; φ_J near the published 0.841 (slow)."""
 
 import numpy as np

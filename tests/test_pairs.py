@@ -1,4 +1,4 @@
-"""Half pair lists in a shearing box (SPEC §12): completeness, overflow, shear-aware
+"""Half pair lists in a shearing box (docs/model.md §12): completeness, overflow, shear-aware
 rebuild test, carry-over of per-pair data. Reference: brute force over periodic images.
 The list tests run for both searches, dense and cells (tests/test_cells.py compares the
 two in depth)."""

@@ -39,7 +39,7 @@ def test_estimate_counts_particle_steps():
     r = RP.RECIPES["paper"]
     j = [j for j in RP.plan(r) if "sweep" in j.kinds][0]
     e = RP.estimate(j, r)
-    # ω = 1e-4, Δt = 0.05: ceil(2π/5e-6) = 1256638 steps per cycle (SPEC §4)
+    # ω = 1e-4, Δt = 0.05: ceil(2π/5e-6) = 1256638 steps per cycle (docs/model.md §4)
     assert e["steps"] == 20 * 1256638
     assert e["particle_steps"] == e["samples"] * 1000 * e["steps"]
 
@@ -90,7 +90,7 @@ def test_tiny_writes_every_figure_and_reuses_runs(tmp_path_factory, capsys):
 @pytest.mark.slow
 def test_tiny_kelvin_voigt_matches_linear_response(tmp_path_factory):
     """At γ0 = 1e-7 the runs must match the exact linear response of the same packings
-    over the measured cycle started from rest (SPEC §10, an independent calculation)."""
+    over the measured cycle started from rest (docs/model.md §10, an independent calculation)."""
     from jamshear.analysis import linear
     from jamshear.io import read_packings
 

@@ -31,7 +31,7 @@ def ref_run_5_cycles(reference_packing):
 def test_moduli_match_lammps_and_independent_euler(ref_run_5_cycles, reference_packing):
     """G'_n, G''_n (n = 1..5) at γ0 = 0.01, ω = 1e-2, 5 cycles.
 
-    Tolerances: the independent SPEC §2 Euler code integrates the same scheme, so only
+    Tolerances: the independent docs/model.md §2 Euler code integrates the same scheme, so only
     summation order differs (≤ 1e-6 G'_1 absolute, measured ~1e-9); LAMMPS's
     deform/remap update differs at O(Δt²)-ish (≤ 1e-5 G'_1, measured ~3e-7)."""
     ref = reference_packing["ref"]["gamma0_0.01_omega_1e-2_5_cycles"]

@@ -1,4 +1,4 @@
-"""Sheared box and Lees–Edwards minimum image (SPEC §2) against brute force and jax-md."""
+"""Sheared box and Lees–Edwards minimum image (docs/model.md §2) against brute force and jax-md."""
 
 import itertools
 

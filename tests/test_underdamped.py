@@ -1,4 +1,4 @@
-"""Underdamped SLLOD + dashpot dynamics (SPEC §9, issue 6).
+"""Underdamped SLLOD + dashpot dynamics (docs/model.md §9, issue 6).
 
 Independent references: the closed-form restitution coefficient (checked against a
 numerical ODE solution), exact free flight, exact Hamiltonian properties of leapfrog,
@@ -366,7 +366,7 @@ def test_supplement_comparison_underdamped_vs_overdamped(reference_packing,
     assert g1 == pytest.approx(G_ud.real, rel=LR_REL_G1)
     assert g2 == pytest.approx(G_ud.imag, rel=LR_REL_G2)
     g1, g2 = rows["overdamped"][:2]
-    assert g1 == pytest.approx(G_od.real, rel=1e-3)  # Euler O(Δt) (SPEC §2)
+    assert g1 == pytest.approx(G_od.real, rel=1e-3)  # Euler O(Δt) (docs/model.md §2)
     assert g2 == pytest.approx(G_od.imag, rel=1e-3)
     # contact-only damping dissipates far less than the background drag
     assert rows["underdamped"][1] < 0.2 * rows["overdamped"][1]

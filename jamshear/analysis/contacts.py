@@ -1,4 +1,4 @@
-"""Cyclic contact changes N_cc and the contact number along a cycle (SPEC §7).
+"""Cyclic contact changes N_cc and the contact number along a cycle (docs/model.md §7).
 
 Supplement "Cyclic contact changes": ``N_cc`` is the number of events in the last cycle
 in which a contact opens and closes again (or closes and opens again). The engine

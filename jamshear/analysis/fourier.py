@@ -1,4 +1,4 @@
-"""Fourier analysis of non-affine trajectories (paper Eqs. 8–11, 16; SPEC §6).
+"""Fourier analysis of non-affine trajectories (paper Eqs. 8–11, 16; docs/model.md §6).
 
 For the non-affine position ``r̃_i(θ) = r_i − γ y_i e_x = L s_i`` (unwrapped over the last
 cycle) the paper writes

@@ -1,4 +1,4 @@
-"""Exact small-strain linear response of a relaxed packing (SPEC §10).
+"""Exact small-strain linear response of a relaxed packing (docs/model.md §10).
 
 Quantities (one sample, lab frame, pairs counted once):
 
@@ -9,7 +9,7 @@ Quantities (one sample, lab frame, pairs counted once):
 all by autodiff of :func:`jamshear.energy.energy` through ``r = B(γ) s`` explicitly:
 ``∂U/∂r = grad_r energy(to_fractional(r, L, γ), pairs, L, γ, k)``, differentiated once
 more in ``r`` (H) and along the affine shear ``r = B(γ + δγ) s`` at fixed ``s`` (Ξ).
-(SPEC §12: ∂/∂s is not ∂/∂r; the tests check ``H`` and ``Ξ`` at γ ≠ 0 against finite
+(docs/model.md §12: ∂/∂s is not ∂/∂r; the tests check ``H`` and ``Ξ`` at γ ≠ 0 against finite
 differences of the hand-written forces.)
 
 Overdamped dynamics linearised about equilibrium, ``ζ du/dt = −H u − Ξ γ(t)`` with ``u``

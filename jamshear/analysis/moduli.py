@@ -1,4 +1,4 @@
-"""Storage and loss moduli and their higher harmonics (paper Eqs. 4, 5; SPEC §5).
+"""Storage and loss moduli and their higher harmonics (paper Eqs. 4, 5; docs/model.md §5).
 
 Convention (paper Eq. 2 and supplement "Non-linear viscoelastic moduli"): the strain is
 ``γ(θ) = γ0 sin θ``, ``θ = ω t``, and the stress over one period is expanded as

@@ -1,4 +1,4 @@
-"""Absorbing and plastic states, the period of closed trajectories and γ_c (SPEC §7).
+"""Absorbing and plastic states, the period of closed trajectories and γ_c (docs/model.md §7).
 
 Supplement "Particle displacement and yielding strain amplitude":
 

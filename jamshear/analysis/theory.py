@@ -1,5 +1,5 @@
 """The paper's first-order theory of G' and G'' from closed trajectories (Eqs. 14, 15;
-supplement "Details of the theoretical analysis", "Components of shear moduli"; SPEC §8).
+supplement "Details of the theoretical analysis", "Components of shear moduli"; docs/model.md §8).
 
 With ``r̃_i(θ) = R_i + a_i⁽¹⁾ sin θ + b_i⁽¹⁾ cos θ + …`` (Eq. 8) and the pair separation
 ``r_ij(θ) = R_ij + γ0 Y_ij sin θ e_x + Σ_n (a_ij⁽ⁿ⁾ sin nθ + b_ij⁽ⁿ⁾ cos nθ)`` (Eq. 13),
@@ -57,7 +57,7 @@ def centre_pairs(R, diameters, L, capacity: int | None = None) -> PairList:
     """Half pair list of the centres ``R (..., N, 2)`` at γ = 0 with ``r_list = max d``.
 
     Outside jit the capacity is sized from the candidate count (never overflows);
-    under jit (traced inputs) ``r_list = 1 d0`` (the large diameter of the SPEC mixture)
+    under jit (traced inputs) ``r_list = 1 d0`` (the large diameter of the mixture, docs/model.md §1)
     and ``capacity = 4 N`` unless given — check the ``overflow`` flag.
     """
     R = jnp.asarray(R)

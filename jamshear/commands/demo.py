@@ -83,7 +83,7 @@ def run(args) -> int:
 
 
 def _linear(pk, omega):
-    """Steady linear-response G', G'' per sample (dense Hessian, SPEC §10)."""
+    """Steady linear-response G', G'' per sample (dense Hessian, docs/model.md §10)."""
     from jamshear.analysis.linear import complex_modulus_batch
 
     gp, gpp = complex_modulus_batch(pk, [omega])

@@ -1,4 +1,4 @@
-"""``jamshear linear``: exact linear response of relaxed packings (SPEC §10)."""
+"""``jamshear linear``: exact linear response of relaxed packings (docs/model.md §10)."""
 
 from __future__ import annotations
 

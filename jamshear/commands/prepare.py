@@ -11,7 +11,7 @@ def register(sub) -> argparse.ArgumentParser:
         help="make relaxed bidisperse packings by slow compression",
         description="Make S relaxed 50:50 bidisperse packings (d0 and d0/1.4) of N disks "
         "at packing fraction phi by compression from phi_start with FIRE relaxation "
-        "after every step (SPEC §3), and write them to an HDF5 file.",
+        "after every step (docs/model.md §3), and write them to an HDF5 file.",
     )
     p.add_argument("--n", type=int, required=True, help="number of disks N (even, ≥ 2)")
     p.add_argument("--phi", type=float, required=True, help="target packing fraction, 0 < phi < 1")

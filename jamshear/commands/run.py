@@ -9,7 +9,7 @@ def register(sub) -> argparse.ArgumentParser:
     p = sub.add_parser(
         "run", help="run oscillatory shear on packings and write a run file",
         description="Drive every selected packing through CYCLES cycles of "
-        "γ = γ0 sin ωt (overdamped Euler, SPEC §2/§4, or --dynamics underdamped), measuring G'_n, G''_n per cycle, "
+        "γ = γ0 sin ωt (overdamped Euler, docs/model.md §2/§4, or --dynamics underdamped), measuring G'_n, G''_n per cycle, "
         "the last cycle's Fourier coefficients, stroboscopic states and contact changes.",
     )
     p.add_argument("packings", help="packing file from `jamshear prepare`")
@@ -42,8 +42,8 @@ def register(sub) -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true",
                    help="continue from the checkpoint (same packings and parameters)")
     p.add_argument("--dynamics", choices=("overdamped", "underdamped"), default="overdamped",
-                   help="equations of motion: overdamped Euler (SPEC §2, default) or "
-                   "underdamped SLLOD + normal dashpot, leapfrog (SPEC §9)")
+                   help="equations of motion: overdamped Euler (docs/model.md §2, default) or "
+                   "underdamped SLLOD + normal dashpot, leapfrog (docs/model.md §9)")
     p.add_argument("--integrator", choices=("euler", "rkc"), default="euler",
                    help="overdamped time stepper: the paper's fixed-step Euler scheme "
                    "(default) or adaptive RKC2 to --atol (docs/integrators.md; dt then "
@@ -57,7 +57,7 @@ def register(sub) -> argparse.ArgumentParser:
                    help="normal dashpot η ≥ 0 (underdamped; default sqrt(m k))")
     p.add_argument("--protocol", choices=("dynamics", "aqs"), default="dynamics",
                    help="'dynamics' (time integration, default) or 'aqs': athermal "
-                   "quasi-static strain steps with energy minimisation (SPEC §11)")
+                   "quasi-static strain steps with energy minimisation (docs/model.md §11)")
     p.add_argument("--steps-per-cycle", type=int, default=200,
                    help="AQS strain steps per cycle M ≥ 8 (default 200)")
     p.add_argument("--ftol", type=float, default=1e-12,

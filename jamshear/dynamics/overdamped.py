@@ -1,4 +1,4 @@
-"""Overdamped Euler dynamics in fractional coordinates (SPEC §2, paper Eq. 1).
+"""Overdamped Euler dynamics in fractional coordinates (docs/model.md §2, paper Eq. 1).
 
 ``ζ (dr_i/dt − γ̇ y_i e_x) = F_i`` becomes, with ``r = B(γ) s``, ``ζ B ds/dt = F(B s)``,
 integrated with the explicit Euler step
@@ -6,7 +6,7 @@ integrated with the explicit Euler step
     s_{n+1} = s_n + Δt_eff B(γ_n)⁻¹ F(B(γ_n) s_n) / ζ,     γ_n = γ0 sin θ_n.
 
 The affine motion is carried exactly by the box, so the scheme differs from the paper's
-real-coordinate Euler scheme only at O(Δt) (≈ 3e-5 relative in G' at ω = 1e-2, SPEC §2)
+real-coordinate Euler scheme only at O(Δt) (≈ 3e-5 relative in G' at ω = 1e-2, docs/model.md §2)
 and gives no spurious drift when particles cross the y boundary. ``s`` is never
 wrapped: ``L s`` is the unwrapped non-affine trajectory.
 """

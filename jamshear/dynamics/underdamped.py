@@ -1,4 +1,4 @@
-"""Underdamped granular disks: SLLOD with normal contact damping, leapfrog (SPEC §9).
+"""Underdamped granular disks: SLLOD with normal contact damping, leapfrog (docs/model.md §9).
 
 Equations (paper supplement, "Underdamped granular particles")::
 
