@@ -73,11 +73,12 @@ def test_analyze_reconstructed_loop_carries_the_modulus(ref_run_5_cycles, tmp_pa
     R.write_run(path, ref_run_5_cycles)
     assert main(["analyze", str(path)]) == 0
     with h5py.File(path) as f:
-        modes = list(f["analysis/reconstructed/n_modes"][()])
-        rec = f["analysis/reconstructed/G_storage"][0]
-        rec_loss = f["analysis/reconstructed/G_loss"][0]
         g, gl = f["G_storage"][0], f["G_loss"][0]
-        split = f["analysis/changing/G_storage"][0] + f["analysis/persistent/G_storage"][0]
+    with h5py.File(tmp_path / "run.analysis.h5") as f:  # written next to the run file
+        modes = list(f["reconstructed/n_modes"][()])
+        rec = f["reconstructed/G_storage"][0]
+        rec_loss = f["reconstructed/G_loss"][0]
+        split = f["changing/G_storage"][0] + f["persistent/G_storage"][0]
     assert modes[-1] == 5
     assert abs(rec[-1] - g) / g < 0.02, (rec, g)
     assert abs(rec_loss[-1] - gl) / gl < 0.05, (rec_loss, gl)
