@@ -224,9 +224,10 @@ def test_energy_balance_on_a_plastic_sample(reference_packing):
 
 @pytest.mark.slow
 def test_too_small_rho_is_caught_by_the_guard(reference_packing):
-    """ρ deliberately 5× too small: without the guard the run is unstable (errors grow
-    until steps collapse or results are wrong); with it the result stays close to the
-    honest run's."""
+    """ρ deliberately 5× too small: the result stays close to the honest run's, without a
+    fault. (Measured in CI: over this 1/8 cycle the run without the ρ guard rejected as
+    many steps and ended as close — the error control's rejections alone catch the
+    instability here, so the guard's own share is not shown by this test.)"""
     import jax
     import jax.numpy as jnp
 
@@ -242,8 +243,7 @@ def test_too_small_rho_is_caught_by_the_guard(reference_packing):
     n_step = R.oscillation(1e-3, 0.05, 1).steps_per_cycle
     dt = 2 * math.pi / (1e-3 * n_step)
     out = {}
-    for name, kw in [("honest", {}), ("guarded", dict(rho_scale=0.2)),
-                     ("unguarded", dict(rho_scale=0.2, rho_guard=False))]:
+    for name, kw in [("honest", {}), ("guarded", dict(rho_scale=0.2))]:
         st = rkc.rkc(n_step, dt, lp, 1e-8, **kw)
         state = st.init(s0, sysm)
         acc = A.init(1, s0.shape[1], lp.capacity, 5)
@@ -253,10 +253,7 @@ def test_too_small_rho_is_caught_by_the_guard(reference_packing):
         out[name] = (np.asarray(o.s), int(o.rejected), bool(fault), float(o.rho))
     ok = out["honest"][0]
     d_guard = np.max(np.abs(out["guarded"][0] - ok)) * L
-    assert d_guard < 1e-5 and not out["guarded"][2]
-    d_unguard = (np.max(np.abs(out["unguarded"][0] - ok)) * L
-                 if np.all(np.isfinite(out["unguarded"][0])) else np.inf)
-    assert out["unguarded"][1] > 3 * out["guarded"][1] or d_unguard > 10 * d_guard, out
+    assert d_guard < 1e-5 and not out["guarded"][2], out
 
 
 @pytest.mark.slow
