@@ -13,20 +13,12 @@ import h5py
 import numpy as np
 import pytest
 
+import clitools
 from jamshear import cli
 from jamshear.checks import ParameterError
 
 RUN = ["--omega", "0.5", "--cycles", "2", "--record-phases", "8", "--chunk-steps", "40",
        "--quiet"]
-
-
-def _cli(argv, capsys):
-    try:
-        rc = cli.main(argv)
-    except SystemExit as e:
-        rc = e.code
-    c = capsys.readouterr()
-    return rc, c.out, c.err
 
 
 @pytest.fixture(scope="module")
@@ -179,7 +171,7 @@ def test_gamma0_series_crosses_amplitudes_with_packings(series, packings, tmp_pa
         G = f["G_storage"][()]
     # sample 3 (packing 1, γ0 = 0.05) equals a run of that packing alone
     alone = tmp_path / "alone.h5"
-    rc, _, err = _cli(["run", str(packings), "--samples", "1", "--gamma0", "0.05", *RUN,
+    rc, _, err = clitools.call(["run", str(packings), "--samples", "1", "--gamma0", "0.05", *RUN,
                        "--out", str(alone)], capsys)
     assert rc == 0, err
     with h5py.File(alone) as f:
@@ -259,20 +251,20 @@ def test_gsd_frames(series):
 def test_existing_output_refused_unless_overwrite(packings, tmp_path, capsys):
     out = tmp_path / "r.h5"
     out.write_bytes(b"earlier results")
-    rc, _, err = _cli(["run", str(packings), "--gamma0", "0.02", *RUN, "--out", str(out)],
+    rc, _, err = clitools.call(["run", str(packings), "--gamma0", "0.02", *RUN, "--out", str(out)],
                       capsys)
     assert rc == 2 and str(out) in err and "--overwrite" in err, err
     assert out.read_bytes() == b"earlier results"
     assert not (tmp_path / "r.h5.lock").exists()  # released
     dump = tmp_path / "c.gsd"
-    rc, _, err = _cli(["run", str(packings), "--gamma0", "0.02", *RUN, "--out", str(out),
+    rc, _, err = clitools.call(["run", str(packings), "--gamma0", "0.02", *RUN, "--out", str(out),
                        "--overwrite", "--dump", str(dump)], capsys)
     assert rc == 0, err
     with h5py.File(out) as f:
         assert f.attrs["kind"] == "run"
     _check_cycle_frames(out, tmp_path, "c")
     # an existing dump is refused like an existing run file (before any work)
-    rc, _, err = _cli(["run", str(packings), "--gamma0", "0.02", *RUN,
+    rc, _, err = clitools.call(["run", str(packings), "--gamma0", "0.02", *RUN,
                        "--out", str(tmp_path / "other.h5"), "--dump", str(dump)], capsys)
     assert rc == 2 and "c.s0000.gsd" in err and "--overwrite" in err, err
 
@@ -316,13 +308,13 @@ def test_output_written_by_a_live_process_is_refused(packings, tmp_path, capsys)
     out = tmp_path / "r.h5"
     other = _holder(out, 120)
     try:
-        rc, _, err = _cli(["run", str(packings), "--gamma0", "0.02", *RUN,
+        rc, _, err = clitools.call(["run", str(packings), "--gamma0", "0.02", *RUN,
                            "--out", str(out)], capsys)
         assert rc == 2, err
         assert str(out) in err and f"process {other.pid}" in err, err
         assert not out.exists()
         # its checkpoint too, under another --out
-        rc, _, err = _cli(["run", str(packings), "--gamma0", "0.02", *RUN,
+        rc, _, err = clitools.call(["run", str(packings), "--gamma0", "0.02", *RUN,
                            "--out", str(tmp_path / "b.h5"), "--checkpoint", str(out)],
                           capsys)
         assert rc == 2 and "--checkpoint" in err and str(other.pid) in err, err

@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import clitools
 from jamshear import cli
 from jamshear import oscillatory as R
 from jamshear.io import (load_checkpoint, packing_hash, read_packings, stale_temporaries,
@@ -31,12 +32,8 @@ ARGS = ["--gamma0", "0.05", "--omega", "0.5", "--cycles", "3", "--chunk-steps", 
 
 
 def _cli(argv, capsys):
-    try:
-        rc = cli.main(argv)
-    except SystemExit as e:
-        rc = e.code
-    captured = capsys.readouterr()
-    return rc, captured.err
+    rc, _, err = clitools.call(argv, capsys)
+    return rc, err
 
 
 def _run(pk, out, capsys, *extra):

@@ -5,6 +5,7 @@ import h5py
 import numpy as np
 import pytest
 
+import clitools
 from jamshear import cli
 from jamshear.io import Packings, write_h5, write_packings
 
@@ -37,11 +38,8 @@ def files(tmp_path_factory):
 
 def _cli(argv, capsys):
     """(exit status, stderr) of the in-process CLI; argparse errors raise SystemExit."""
-    try:
-        rc = cli.main(argv)
-    except SystemExit as e:
-        rc = e.code
-    return rc, capsys.readouterr().err
+    rc, _, err = clitools.call(argv, capsys)
+    return rc, err
 
 
 def _check(rc, err, needles, out_dir):
