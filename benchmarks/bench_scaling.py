@@ -41,8 +41,8 @@ if "XLA_FLAGS" not in os.environ:
 
 PHI = 0.87
 SKIN = 0.3
-REFERENCE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "shared",
-                         "reference", "packing_N256_phi087.npz")
+REFERENCE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests", "data",
+                         "reference", "packing_N256_phi087.npz")  # vendored, see its PROVENANCE.md
 
 
 def _median_time(f, *args, reps=5, budget=20.0):
