@@ -2,7 +2,9 @@
 
 Precision is explicit: jamshear never changes JAX's global flags on import. Call
 :func:`enable_x64` (or ``jax.config.update("jax_enable_x64", True)``) before creating
-arrays; public constructors refuse float32 state unless asked for it.
+arrays; public constructors refuse float32 state unless asked for it. In a notebook,
+:func:`enable_compilation_cache` keeps compiled programs on disk (as the ``jamshear``
+command does by default), so a restarted kernel does not compile them again.
 
 Public API (a notebook needs nothing else; each name is imported on first use):
 
@@ -59,6 +61,42 @@ def enable_x64() -> None:
     jax.config.update("jax_enable_x64", True)
 
 
+def cache_location():
+    """Where jamshear keeps JAX's persistent compilation cache: ``$JAMSHEAR_CACHE_DIR``,
+    else ``$XDG_CACHE_HOME/jamshear/jax`` (``~/.cache/jamshear/jax``). Returns a Path."""
+    import os
+    from pathlib import Path
+
+    if os.environ.get("JAMSHEAR_CACHE_DIR"):
+        return Path(os.environ["JAMSHEAR_CACHE_DIR"]).expanduser()
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base).expanduser() / "jamshear" / "jax"
+
+
+def enable_compilation_cache(path=None) -> str:
+    """Turn on JAX's persistent compilation cache in ``path`` (default
+    :func:`cache_location`), for every compilation however short: a run compiles a few
+    hundred small programs, and a later process (a restarted notebook kernel) with the
+    same shapes loads them instead of compiling (benchmarks/README.md, "Start-up": the
+    second ``jamshear run`` compiled 1.15 s instead of 20 s). Sets JAX's global
+    ``jax_compilation_cache_dir`` and its two size thresholds; a directory JAX was
+    already given is kept. Call it before the first computation: JAX decides once per
+    process, at its first compilation, whether to use the cache. Returns the directory in
+    use. Raises OSError when ``path`` cannot be created."""
+    import jax
+
+    if jax.config.jax_compilation_cache_dir:
+        return str(jax.config.jax_compilation_cache_dir)
+    from pathlib import Path
+
+    d = Path(path).expanduser() if path is not None else cache_location()
+    d.mkdir(parents=True, exist_ok=True)
+    jax.config.update("jax_compilation_cache_dir", str(d))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    return str(d)
+
+
 def __getattr__(name):
     if name in _EXPORTS:
         value = getattr(importlib.import_module(_EXPORTS[name]), name)
@@ -71,4 +109,4 @@ def __dir__():
     return sorted(set(globals()) | set(_EXPORTS))
 
 
-__all__ = ["__version__", "enable_x64", *_EXPORTS]
+__all__ = ["__version__", "enable_x64", "enable_compilation_cache", "cache_location", *_EXPORTS]

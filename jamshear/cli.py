@@ -168,15 +168,12 @@ def _jax_started() -> bool:
 
 
 def cache_dir():
-    """Where the command line keeps JAX's persistent compilation cache:
-    ``$JAMSHEAR_CACHE_DIR``, else ``$XDG_CACHE_HOME/jamshear/jax`` (``~/.cache/...``)."""
-    import os
-    from pathlib import Path
+    """Where the command line keeps JAX's persistent compilation cache
+    (:func:`jamshear.cache_location`: ``$JAMSHEAR_CACHE_DIR``, else
+    ``$XDG_CACHE_HOME/jamshear/jax``, i.e. ``~/.cache/...``)."""
+    import jamshear
 
-    if os.environ.get("JAMSHEAR_CACHE_DIR"):
-        return Path(os.environ["JAMSHEAR_CACHE_DIR"]).expanduser()
-    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
-    return Path(base).expanduser() / "jamshear" / "jax"
+    return jamshear.cache_location()
 
 
 def _truthy(name: str) -> bool:
@@ -222,23 +219,16 @@ def _cores() -> int:
 
 
 def _compilation_cache():
-    """Switch on JAX's persistent compilation cache (every compilation, however short:
-    a run compiles a few hundred small functions). Returns the directory, or None when
-    JAX's own ``jax_compilation_cache_dir`` was already set (then that one is used)."""
-    import jax
+    """Switch on JAX's persistent compilation cache (:func:`jamshear.enable_compilation_cache`).
+    Returns the directory, or None when it cannot be created (then no cache)."""
+    import jamshear
 
-    if jax.config.jax_compilation_cache_dir:
-        return str(jax.config.jax_compilation_cache_dir)
-    d = cache_dir()
     try:
-        d.mkdir(parents=True, exist_ok=True)
+        return jamshear.enable_compilation_cache(cache_dir())
     except OSError as e:  # a read-only home must not stop a run
-        print(f"jamshear: no compilation cache ({d}: {e.strerror or e})", file=sys.stderr)
+        print(f"jamshear: no compilation cache ({cache_dir()}: {e.strerror or e})",
+              file=sys.stderr)
         return None
-    jax.config.update("jax_compilation_cache_dir", str(d))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
-    return str(d)
 
 
 def _cpu_devices(n: int, explicit: bool = True) -> None:

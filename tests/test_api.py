@@ -18,20 +18,57 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def readme_python_blocks():
+    """Every ```python block of README.md (the '## Python' section holds the first)."""
     text = (ROOT / "README.md").read_text()
-    section = text.split("\n## Python\n", 1)[1].split("\n## ", 1)[0]
-    return re.findall(r"```python\n(.*?)```", section, flags=re.S)
+    assert "```python" in text.split("\n## Python\n", 1)[1].split("\n## ", 1)[0]
+    return re.findall(r"^```python[ \t]*\n(.*?)^```[ \t]*$", text, flags=re.M | re.S)
 
 
 @pytest.fixture(scope="module")
 def readme(tmp_path_factory):
-    """Run the README's Python section as a user would; its namespace."""
+    """Run the README's Python blocks as a user would, in order in one namespace (this is
+    their living-docs test: tests/test_docs.py leaves README.md to this module).
+    The compilation cache the example turns on goes to a directory of this test session,
+    not the user's home."""
     blocks = readme_python_blocks()
     assert blocks, "README.md has no ```python block under '## Python'"
-    ns = {}
-    for code in blocks:
-        exec(compile(code, "README.md", "exec"), ns)
+    mp = pytest.MonkeyPatch()
+    mp.setenv("JAMSHEAR_CACHE_DIR", str(tmp_path_factory.mktemp("jax-cache")))
+    mp.setenv("MPLBACKEND", "Agg")
+    ns = {"__name__": "__readme__"}
+    try:
+        for k, code in enumerate(blocks):
+            exec(compile(code, f"README.md, python block {k}", "exec"), ns)
+    finally:
+        mp.undo()
     return ns
+
+
+ENABLE_CACHE = """
+import sys, jax, jax.numpy as jnp, jamshear
+where = jamshear.enable_compilation_cache(sys.argv[1])
+hits = []
+jax.monitoring.register_event_listener(lambda e, **kw: hits.append(e))
+jax.jit(lambda x: jnp.cos(x) * 2.0 + 1.0)(jnp.ones(5)).block_until_ready()
+print(where, hits.count("/jax/compilation_cache/cache_hits"))
+"""
+
+
+def test_compilation_cache_is_used_by_the_next_process(tmp_path):
+    """enable_compilation_cache: the first process writes the compiled program into the
+    directory, a second one loads it from there (a cache hit) instead of compiling."""
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "JAMSHEAR_CACHE_DIR"}
+    d = tmp_path / "cache"
+    out = [subprocess.run([sys.executable, "-c", ENABLE_CACHE, str(d)], env=env, text=True,
+                          capture_output=True, timeout=300) for _ in range(2)]
+    assert all(r.returncode == 0 for r in out), [r.stderr for r in out]
+    (w1, h1), (w2, h2) = (r.stdout.split() for r in out)
+    assert w1 == w2 == str(d) and any(d.iterdir())
+    assert int(h1) == 0 and int(h2) >= 1  # jnp.ones and the jitted function: hits, not compiles
 
 
 def test_public_names_are_objects_and_never_modules():

@@ -1,4 +1,4 @@
-"""Living docs: every ```python block of README.md and docs/*.md runs.
+"""Living docs: every ```python block of docs/*.md runs (README.md's: tests/test_api.py).
 
 The blocks of one file run in order in one namespace (a later block may use what an
 earlier one made), in a temporary directory; a block that needs a packing or a run file
@@ -11,7 +11,9 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-FILES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+# README.md's blocks run in tests/test_api.py (its `readme` fixture), which also checks
+# what they return; running them a second time here would only cost a minute.
+FILES = sorted((ROOT / "docs").glob("*.md"))
 BLOCK = re.compile(r"^```python[ \t]*\n(.*?)^```[ \t]*$", re.M | re.S)
 
 # (file, block index) -> why the block is expected to fail for now. The block and the
