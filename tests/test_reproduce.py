@@ -36,7 +36,11 @@ def test_plan_merges_same_batches():
 
 
 def test_estimate_counts_particle_steps():
-    r = RP.RECIPES["paper"]
+    import dataclasses
+
+    # Euler: one force evaluation per particle and step (the paper scale itself runs RKC,
+    # whose particle-steps are particle force evaluations: tests/test_reproduce_medium.py)
+    r = dataclasses.replace(RP.RECIPES["paper"], integrator="euler")
     j = [j for j in RP.plan(r) if "sweep" in j.kinds][0]
     e = RP.estimate(j, r)
     # ω = 1e-4, Δt = 0.05: ceil(2π/5e-6) = 1256638 steps per cycle (docs/model.md §4)

@@ -208,10 +208,10 @@ def fig3_loss(ctx):
     _, lin_gpp, _, _ = _linear(ctx, lw)
     aqs, aqs_txt = None, "no AQS runs (jamshear.aqs missing)"
     if ctx.has("aqs"):
-        r = ctx.run("aqs")
+        r = _aqs_runs(ctx)[-1]  # the most strain steps per cycle
         g = _nearest([g for _, g in r.job.groups], 0.01)
         m, e, n = mean_se(r.data["G_loss"][r.idx(ctx.phi0, g)])
-        aqs, aqs_txt = m, (f"AQS (ω → 0), γ0 = {g:g}, {ctx.recipe.aqs_steps} strain steps per "
+        aqs, aqs_txt = m, (f"AQS (ω → 0), γ0 = {g:g}, {r.job.aqs_steps} strain steps per "
                            f"cycle: G'' = {pm(m, e)} ({n} samples), {sigmas(m, e):.1f} standard "
                            "errors from zero. The AQS G'' depends on the number of strain steps "
                            "per cycle (docs/aqs.md: 64 steps give ≈ 0, 128 give 0.0116 on the "
@@ -538,3 +538,309 @@ def figS_underdamped(ctx):
                           "G'' (absorbing)", "G''_T", "fraction absorbing ± binomial SE (k/n)"],
                          rows) + "\nPaper (Figs. S3, S4): same SAS and residual G'' as the "
                  "overdamped model.\n")
+
+
+# ------------------------------------------------------------------ the residual loss
+
+
+def _aqs_runs(ctx):
+    """AQS runs, fewest strain steps per cycle M first."""
+    return sorted(ctx.runs.get("aqs", []), key=lambda r: r.job.aqs_steps or 0)
+
+
+def _paired_linear(ctx, omegas):
+    """Exact steady linear-response G'' (docs/model.md §10) of each φ0 packing at
+    ``omegas``: array (samples per φ, W); row s is the packing of sample s of a group."""
+    from jamshear.analysis import linear
+
+    N = ctx.omega_runs()[0].job.N
+    pk = ctx.packings[N][0]
+    spp = pk.n_samples // len(ctx.recipe.phis)
+    k = list(ctx.recipe.phis).index(ctx.phi0)
+    rows = linear.packings_summary(pk, list(omegas), samples=[k * spp + s for s in range(spp)])
+    return np.array([r["G_loss"] for r in rows])
+
+
+def residual_loss(ctx):
+    """The numbers of Fig. 3(b): per γ0 of the frequency sweep and per ω, G'' and the
+    excess G'' − G''_lin (paired per packing with the exact linear response of the same
+    packing), over all samples and over the absorbing ones; per M, the AQS G''.
+
+    Returns ``(rows, aqs_rows)``: rows ``dict(gamma0, omega, n, n_abs, G, G_se, lin,
+    ex, ex_se, ex_abs, ex_abs_se, frac)``, aqs_rows ``dict(gamma0, M, n, G, G_se, frac)``."""
+    runs = ctx.omega_runs()
+    ws = [r.job.omega for r in runs]
+    lin_all = _paired_linear(ctx, ws)  # (spp, W)
+    rows = []
+    for w_i, r in enumerate(runs):
+        for g in sorted({g for p, g in r.job.groups if np.isclose(p, ctx.phi0)}):
+            idx = r.idx(ctx.phi0, g)  # sample s of the group ↔ packing s of φ0
+            lin = lin_all[:idx.size, w_i]
+            ab = r.data["absorbing"][idx].astype(bool)
+            G = r.data["G_loss"][idx]
+            ex = G - lin
+            m, e, n = mean_se(G)
+            xm, xe, _ = mean_se(ex)
+            am, ae, na = mean_se(ex[ab])
+            rows.append(dict(gamma0=g, omega=r.job.omega, n=n, n_abs=na, G=m, G_se=e,
+                             lin=float(np.mean(lin)), ex=xm, ex_se=xe,
+                             ex_abs=am, ex_abs_se=ae, frac=float(ab.mean())))
+    aqs = []
+    for r in _aqs_runs(ctx):
+        for g in sorted({g for _, g in r.job.groups}):
+            idx = r.idx(ctx.phi0, g)
+            m, e, n = mean_se(r.data["G_loss"][idx])
+            aqs.append(dict(gamma0=g, M=r.job.aqs_steps, n=n, G=m, G_se=e,
+                            frac=float(r.data["absorbing"][idx].mean())))
+    return rows, aqs
+
+
+def _z(a, ea, b, eb):
+    """(a − b) in combined standard errors."""
+    s = np.hypot(ea if np.isfinite(ea) else 0.0, eb if np.isfinite(eb) else 0.0)
+    return float((a - b) / s) if s > 0 else float("nan")
+
+
+def residual_verdict(rows, aqs) -> list[str]:
+    """Sentences with the numbers: does the excess level off between the two lowest ω,
+    at what value, against the AQS value of the largest M, and is AQS converged in M."""
+    out = []
+    for g in sorted({r["gamma0"] for r in rows}):
+        rs = sorted((r for r in rows if r["gamma0"] == g), key=lambda r: r["omega"])
+        if len(rs) < 2:
+            continue
+        lo, nx = rs[0], rs[1]
+        z = _z(lo["ex"], lo["ex_se"], nx["ex"], nx["ex_se"])
+        slope = (np.log(nx["G"] / lo["G"]) / np.log(nx["omega"] / lo["omega"])
+                 if lo["G"] > 0 and nx["G"] > 0 else float("nan"))
+        flat = np.isfinite(z) and abs(z) < 2
+        s = (f"γ0 = {g:g}: excess G'' − G''_lin = {pm(lo['ex'], lo['ex_se'])} at ω = "
+             f"{lo['omega']:g} and {pm(nx['ex'], nx['ex_se'])} at {nx['omega']:g} "
+             f"(difference {z:+.1f} combined SE; local slope d ln G''/d ln ω = {slope:.2f}): "
+             + ("consistent with a plateau" if flat else "not levelled off")
+             + f" at these {lo['n']} samples")
+        a = [x for x in aqs if np.isclose(x["gamma0"], g)]
+        if a:
+            top = max(a, key=lambda x: x["M"])
+            za = _z(lo["ex"], lo["ex_se"], top["G"], top["G_se"])
+            s += (f"; AQS (M = {top['M']}) G'' = {pm(top['G'], top['G_se'])}, the excess at "
+                  f"ω = {lo['omega']:g} is {za:+.1f} combined SE from it")
+        out.append(s + ".")
+    for g in sorted({x["gamma0"] for x in aqs}):
+        a = sorted((x for x in aqs if np.isclose(x["gamma0"], g)), key=lambda x: x["M"])
+        if len(a) >= 2:
+            z = _z(a[-1]["G"], a[-1]["G_se"], a[-2]["G"], a[-2]["G_se"])
+            out.append(f"AQS at γ0 = {g:g}: G'' = " + ", ".join(
+                f"{pm(x['G'], x['G_se'])} (M = {x['M']})" for x in a)
+                + f"; the last two M differ by {z:+.1f} combined SE ("
+                + ("converged within the errors" if np.isfinite(z) and abs(z) < 2 else
+                   "not converged in M") + ").")
+    return out
+
+
+def fig3b_residual(ctx):
+    rows, aqs = residual_loss(ctx)
+    plt = PL._plt()
+    fig, ax = plt.subplots(1, 3, figsize=(14.0, 4.2), layout="constrained")
+    gs = sorted({r["gamma0"] for r in rows})
+    cols = PL._colors(len(gs))
+    ws = np.array(sorted({r["omega"] for r in rows}))
+    lw = np.logspace(np.log10(ws.min()) - 0.3, np.log10(ws.max()) + 0.3, 25)
+    _, lin_gpp, _, _ = _linear(ctx, lw)
+    for c, g in zip(cols, gs):
+        rs = sorted((r for r in rows if r["gamma0"] == g), key=lambda r: r["omega"])
+        w = [r["omega"] for r in rs]
+        ax[0].errorbar(w, [r["G"] for r in rs], yerr=[r["G_se"] for r in rs], fmt="o-",
+                       color=c, capsize=2, label=f"$\\gamma_0$={g:g}")
+        ax[1].errorbar(w, [r["ex"] for r in rs], yerr=[r["ex_se"] for r in rs], fmt="o-",
+                       color=c, capsize=2, label=f"$\\gamma_0$={g:g}")
+        for x in (x for x in aqs if np.isclose(x["gamma0"], g)):
+            ax[1].errorbar([ws.min() / 10 ** (0.3 + 0.15 * np.log2(x["M"] / 64))], [x["G"]],
+                           yerr=[x["G_se"]], fmt="s", mfc="none", color=c, capsize=2)
+    ax[0].plot(lw, lin_gpp, "k--", lw=1, label="$G''_{lin}$ (exact linear response)")
+    ax[0].set(xscale="log", yscale="log", xlabel=r"$\omega\tau_0$", ylabel=r"$G''$ [$k$]",
+              title=f"(a) $\\phi$ = {ctx.phi0}, N = {ctx.omega_runs()[0].job.N}")
+    ax[0].legend(fontsize=8)
+    ax[1].axhline(0, color="k", lw=0.5)
+    ax[1].set(xscale="log", xlabel=r"$\omega\tau_0$ (open squares: AQS, M = 64, 128, … "
+              r"left of the data)", ylabel=r"$G'' - G''_{lin}$ [$k$]",
+              title="(b) excess over the linear response")
+    ax[1].legend(fontsize=8)
+    for c, g in zip(PL._colors(len({x["gamma0"] for x in aqs}) or 1),
+                    sorted({x["gamma0"] for x in aqs})):
+        a = sorted((x for x in aqs if np.isclose(x["gamma0"], g)), key=lambda x: x["M"])
+        ax[2].errorbar([x["M"] for x in a], [x["G"] for x in a], yerr=[x["G_se"] for x in a],
+                       fmt="s-", color=c, capsize=2, label=f"AQS $\\gamma_0$={g:g}")
+        lo = [r for r in rows if np.isclose(r["gamma0"], g)]
+        if lo:
+            lo = min(lo, key=lambda r: r["omega"])
+            ax[2].axhspan(lo["ex"] - lo["ex_se"], lo["ex"] + lo["ex_se"], color=c, alpha=0.2,
+                          label=f"excess at $\\omega$={lo['omega']:g} (±SE)")
+    ax[2].axhline(0, color="k", lw=0.5)
+    ax[2].set(xscale="log", xlabel="AQS strain steps per cycle M", ylabel=r"$G''$ [$k$]",
+              title="(c) AQS limit against M")
+    ax[2].legend(fontsize=8)
+    t1 = table(["gamma0", "omega", "G'' ± SE (all)", "G''_lin (same packings)",
+                "G''/G''_lin", "G'' − G''_lin ± SE (all)", "G'' − G''_lin ± SE (absorbing, n)",
+                "fraction absorbing", "samples"],
+               [(r["gamma0"], r["omega"], pm(r["G"], r["G_se"]), r["lin"],
+                 r["G"] / r["lin"], pm(r["ex"], r["ex_se"]),
+                 _pm_n(r["ex_abs"], r["ex_abs_se"], r["n_abs"]), r["frac"], r["n"])
+                for r in sorted(rows, key=lambda r: (r["gamma0"], -r["omega"]))])
+    t2 = table(["gamma0", "M (strain steps per cycle)", "AQS G'' ± SE", "fraction absorbing",
+                "samples"], [(x["gamma0"], x["M"], pm(x["G"], x["G_se"]), x["frac"], x["n"])
+                             for x in aqs]) if aqs else "No AQS runs.\n"
+    verdict = residual_verdict(rows, aqs)
+    text = (f"φ = {ctx.phi0}. G''_lin is the exact steady linear response of each packing "
+            "(jamshear.analysis.linear, docs/model.md §10); the excess is taken per packing "
+            "(G'' of a sample minus G''_lin of its own packing), then averaged. The AQS runs "
+            "start from the same packings; their G'' is the hysteresis of the last cycle.\n\n"
+            + t1 + "\nAQS limit (ω → 0) against the number of strain steps per cycle:\n\n" + t2
+            + "\nVerdict (from the tables):\n\n" + "\n".join(f"- {v}" for v in verdict)
+            + "\n\nPaper (Fig. 3(b)): in the absorbing state G'' levels off to a non-zero "
+            "value as ω → 0, far above the linear response (∝ ω).\n")
+    return fig, text
+
+
+def energy_balance(run):
+    """Per sample and cycle of an (underdamped or overdamped) run, in units of
+    π γ0² L² (so that W reads as the cycle's G''): work W, dissipation D, ΔU, ΔK and the
+    closure W − D − ΔU − ΔK. Returns a dict of (S, C) arrays."""
+    d = run.data
+    L2 = np.asarray(d["box_size"], float) ** 2
+    g0 = np.asarray(d["gamma0"], float)
+    norm = (np.pi * g0 ** 2 * L2)[:, None]
+    W, D = d["energy/work"], d["energy/dissipated"]
+    U = d["energy/potential"]
+    K = d.get("energy/kinetic")
+    dU = np.diff(U, axis=1)
+    dK = np.diff(K, axis=1) if K is not None and np.all(np.isfinite(K)) else 0 * dU
+    return {"W": W / norm, "D": D / norm, "dU": dU / norm, "dK": dK / norm,
+            "closure": (W - D - dU - dK) / norm, "G_loss_cycle": d["G_loss_cycle"]}
+
+
+def sign_reliable_after(Gc) -> int:
+    """First cycle c (1-based) from which every sample's per-cycle G'' is > 0 in every
+    later cycle; C + 1 if the last cycle still has a negative one."""
+    ok = np.all(np.asarray(Gc) > 0, axis=0)  # (C,)
+    c = len(ok)
+    while c > 0 and ok[c - 1]:
+        c -= 1
+    return c + 1
+
+
+def figS_energy_balance(ctx):
+    run = ctx.run("underdamped")
+    eb = energy_balance(run)
+    gs = sorted({g for _, g in run.job.groups})
+    phis = sorted({p for p, _ in run.job.groups}, reverse=True)
+    C = eb["W"].shape[1]
+    cyc = np.arange(1, C + 1)
+    plt = PL._plt()
+    g_small = min(gs)
+    fig, ax = plt.subplots(1, 2, figsize=(10.0, 4.0), layout="constrained")
+    idx = run.idx(phis[0], g_small)
+    for n, i in enumerate(idx):
+        ax[0].plot(cyc, eb["W"][i], "o-", color=f"C{n}", label=f"sample {n}: W" if n < 4 else None)
+        ax[0].plot(cyc, eb["D"][i], "s--", mfc="none", color=f"C{n}",
+                   label="D" if n == 0 else None)
+        ax[0].plot(cyc, eb["dU"][i] + eb["dK"][i], "^:", color=f"C{n}",
+                   label="ΔU + ΔK" if n == 0 else None)
+    ax[0].axhline(0, color="k", lw=0.5)
+    ax[0].set(xlabel="cycle", ylabel=r"energy / $(\pi\gamma_0^2 L^2)$ [$k$]",
+              title=f"(a) $\\phi$={phis[0]}, $\\gamma_0$={g_small:g}: W = D + ΔU + ΔK")
+    ax[0].legend(fontsize=7)
+    for c, g in zip(PL._colors(len(gs)), gs):
+        i = run.idx(phis[0], g)
+        ax[1].plot(cyc, np.mean(eb["W"][i] < 0, axis=0), "o-", color=c,
+                   label=f"$\\gamma_0$={g:g}")
+    ax[1].set(xlabel="cycle", ylabel="fraction of samples with G''(cycle) < 0",
+              ylim=(-0.05, 1.05), title="(b) negative per-cycle G''")
+    ax[1].legend(fontsize=8)
+    rows = []
+    for p in phis:
+        for g in gs:
+            i = run.idx(p, g)
+            if not i.size:
+                continue
+            for c in range(C):
+                rows.append((f"{p:.3f}", g, c + 1, pm(*mean_se(eb["W"][i, c])[:2]),
+                             pm(*mean_se(eb["D"][i, c])[:2]),
+                             pm(*mean_se(eb["dU"][i, c] + eb["dK"][i, c])[:2]),
+                             float(np.max(np.abs(eb["closure"][i, c]))),
+                             f"{int(np.sum(eb['W'][i, c] < 0))}/{i.size}"))
+    rel = [(f"{p:.3f}", g, sign_reliable_after(eb["W"][run.idx(p, g)]), C)
+           for p in phis for g in gs if run.idx(p, g).size]
+    text = (f"ω = {run.job.omega:g}, N = {run.job.N}, {run.job.dynamics}, started from rest "
+            "(p = 0) at the prepared packing. Per cycle, in units of π γ0² L² so that the "
+            "work W is that cycle's G'' (W = L² ∮σ dγ = π γ0² L² G''): W = D + ΔU + ΔK, "
+            "with D the dashpot dissipation, ΔU the change of the elastic energy and ΔK of "
+            "the kinetic energy over the cycle (γ = 0 at both ends). G'' < 0 means W < 0: "
+            "the cycle returned more than it dissipated, from energy stored at the start "
+            "(ΔU + ΔK < −D).\n\n"
+            + table(["phi", "gamma0", "cycle", "W = G''(cycle) ± SE", "D ± SE",
+                     "ΔU + ΔK ± SE", "max |W − D − ΔU − ΔK|", "samples with W < 0"], rows)
+            + "\nFirst cycle from which every sample has G''(cycle) > 0 in all later "
+            "cycles (C + 1: not reached within the run):\n\n"
+            + table(["phi", "gamma0", "sign reliable from cycle", "cycles run"], rel))
+    return fig, text
+
+
+def figS_underdamped_trajectory(ctx):
+    """Supplement Fig. S1: last two cycles of one particle, underdamped, φ = 0.87,
+    γ0 ≈ 0.02, an absorbing sample (the particle with the largest n = 2 mode)."""
+    run = ctx.run("underdamped")
+    phi = max(p for p, _ in run.job.groups)
+    g = _nearest([g for p, g in run.job.groups if p == phi], 0.02)
+    idx = run.idx(phi, g, True)
+    state = "absorbing" if idx.size else "no absorbing sample: plastic"
+    i = int(idx[0] if idx.size else run.idx(phi, g)[0])
+    a, b = run.data["fourier/a"][i], run.data["fourier/b"][i]
+    p = int(np.argmax(np.linalg.norm(a[1], axis=-1) + np.linalg.norm(b[1], axis=-1)))
+    tr = _two_cycles(run, i, p)
+    fig, ax = PL._plt().subplots(figsize=(4.4, 4.0), layout="constrained")
+    ax.plot(tr[0, :, 0], tr[0, :, 1], "-", color="C1", lw=1.2, label="cycle $n_c-1$")
+    ax.plot(tr[1, :, 0], tr[1, :, 1], "o", ms=3, mfc="none", color="C0", label="cycle $n_c$")
+    ax.set(xlabel=r"$\tilde x$ [$d_0$]", ylabel=r"$\tilde y$ [$d_0$]",
+           title=f"underdamped, $\\gamma_0$={g:g} ({state})")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.legend(fontsize=8)
+    gap = float(np.max(np.linalg.norm(tr[1] - tr[0], axis=-1)))
+    ext = float(np.ptp(tr[1], axis=0).max())
+    return fig, (f"Underdamped, φ = {phi}, γ0 = {g:g}, ω = {run.job.omega:g}, N = {run.job.N}, "
+                 f"n_c = {run.job.cycles}; sample {i} ({state}), particle {p}: loop extent "
+                 f"{ext:.3g} d0, largest distance between the last two cycles at the same "
+                 f"phase {gap:.3g} d0.\n\nPaper (Fig. S1): closed loops, with a region where "
+                 "the position depends on n_c (inertia).\n")
+
+
+def figS_underdamped_fourier(ctx):
+    """Supplement Fig. S2: |a⁽ⁿ⁾|, |b⁽ⁿ⁾| against n at φ = 0.87, γ0 ≈ 0.02 and the first
+    harmonic against γ0, underdamped, absorbing samples where any."""
+    from jamshear.analysis.fourier import magnitudes
+
+    run = ctx.run("underdamped")
+    phi = max(p for p, _ in run.job.groups)
+    gs = sorted({g for p, g in run.job.groups if p == phi})
+    g2 = _nearest(gs, 0.02)
+
+    def pick(g):
+        idx = run.idx(phi, g, True)
+        return idx if idx.size else run.idx(phi, g)
+
+    idx = pick(g2)
+    an = np.asarray(magnitudes(run.data["fourier/a"][idx]))
+    bn = np.asarray(magnitudes(run.data["fourier/b"][idx]))
+    a1 = np.asarray([mean_se([float(magnitudes(run.data["fourier/a"][i][None])[0])
+                              for i in pick(g)]) for g in gs])
+    b1 = np.asarray([mean_se([float(magnitudes(run.data["fourier/b"][i][None])[0])
+                              for i in pick(g)]) for g in gs])
+    K = an.size
+    fig = PL.fig5_fourier(np.arange(1, K + 1), {f"$\\gamma_0$={g2:g}": (an, bn)}, gs,
+                          a1[:, 0], b1[:, 0], a1[:, 1], b1[:, 1])
+    return fig, (f"Underdamped, φ = {phi}, ω = {run.job.omega:g}, N = {run.job.N}.\n\n"
+                 + table(["n", "a(n)", "b(n)"], [(n + 1, an[n], bn[n]) for n in range(K)])
+                 + "\n" + table(["gamma0", "a(1)/gamma0", "b(1)/gamma0", "samples"],
+                                [(g, a1[j, 0] / g, b1[j, 0] / g, int(a1[j, 2]))
+                                 for j, g in enumerate(gs)])
+                 + "\nPaper (Fig. S2): a⁽¹⁾ the largest, the others non-zero; a⁽¹⁾, b⁽¹⁾ ∝ γ0.\n")

@@ -13,16 +13,20 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+import numpy as np
+
 from jamshear.checks import ParameterError
 from jamshear.reproduce import figures as RF
 from jamshear.reproduce import report as RT
-from jamshear.reproduce.recipes import (CPU_COST, FIGURES, RECIPES, Recipe, Run, cached,
+from jamshear.reproduce.recipes import (CPU_COST, FIGURES, RECIPES, RKC_EVALS_PER_CYCLE,
+                                        Recipe, Run, cached,
                                         estimate, needed_jobs, packings_for, plan,
                                         resolve_figures, run_job, runs_attr)
 
 
 def reproduce(scale: str = "tiny", out="reproduce", figures=None, *, yes: bool = True,
-              recipe: Recipe | None = None, log=print) -> dict:
+              recipe: Recipe | None = None, cached_only: bool = False,
+              log=print) -> dict:
     """Run what is missing, draw the figures and write ``report.md``.
 
     Returns ``{"figures": {name: path}, "skipped": {name: why}, "runs": [...],
@@ -38,10 +42,25 @@ def reproduce(scale: str = "tiny", out="reproduce", figures=None, *, yes: bool =
     jobs = plan(recipe)
     todo = needed_jobs(jobs, names, recipe, out)
     skipped = {}
+    if cached_only:
+        # draw from the finished runs only: a figure needs every run of its kinds,
+        # except the ω and AQS series, where each run is a complete sample set itself
+        done = [j for j in todo if cached(j, recipe, out)]
+        for f in names:
+            for k in FIGURES[f][0]:
+                of_k = [j for j in todo if k in j.kinds]
+                fin = [j for j in of_k if j in done]
+                if not fin or (k not in SERIES_KINDS and len(fin) < len(of_k)):
+                    skipped[f] = f"cached_only: the {k} runs are not all finished"
+        todo = [j for j in done if any(set(j.kinds) & set(FIGURES[f][0] + FIGURES[f][1])
+                                       for f in names if f not in skipped)]
     for f in names:
         missing = [k for k in FIGURES[f][0] if not any(k in j.kinds for j in jobs)]
         if missing:
             skipped[f] = f"needs {missing}, not available in this jamshear"
+        elif f == "figS_kelvin_voigt" and min(recipe.omega_gamma0) > 1e-5:
+            skipped[f] = (f"the frequency sweep's smallest γ0 is {min(recipe.omega_gamma0):g}: "
+                          "no linear-response (γ0 → 0) runs at this scale")
     import jax
 
     devices = jax.local_device_count()
@@ -49,20 +68,33 @@ def reproduce(scale: str = "tiny", out="reproduce", figures=None, *, yes: bool =
     new = [j for j in todo if not cached(j, recipe, out)]
     total = sum(est[j.name]["cpu_seconds"] for j in new)
     log(f"scale {recipe.scale}: {len(todo)} runs ({len(todo) - len(new)} cached), "
-        f"{len(names)} figures")
+        f"{len(names)} figures; overdamped integrator {recipe.integrator}"
+        + (f" (atol {recipe.atol:g})" if recipe.integrator == "rkc" else ""))
     for j in todo:
         e = est[j.name]
-        log(f"  {j.name:40s} {e['samples']:4d} samples  {e['steps']:.3g} steps  "
-            f"{e['particle_steps']:.3g} particle-steps  ~{e['cpu_seconds'] / 60:.1f} min"
+        ev = e.get("force_evaluations", float("nan"))
+        log(f"  {j.name:44s} {e['samples']:4d} samples  {e['steps']:.3g} steps  "
+            + (f"{ev:.3g} force evaluations  " if ev == ev else "")
+            + f"~{e['cpu_seconds'] / 60:.1f} min"
             + ("  [cached]" if j not in new else ""))
-    log(f"estimated wall time of the new runs: ~{total / 60:.1f} min on {devices} "
-        f"device(s) at the CPU cost of CPU_COST {CPU_COST} (one core per device; "
+    log(f"estimated wall time of the new runs: ~{total / 60:.1f} min ({total / 3600:.2f} h) "
+        f"on {devices} device(s), packings not included, at the CPU cost of CPU_COST "
+        f"{CPU_COST} and RKC_EVALS_PER_CYCLE {RKC_EVALS_PER_CYCLE} (one core per device; "
         "jamshear --cpu-devices N uses N cores); a GPU is much faster for large batches")
     result = {"figures": {}, "skipped": skipped, "runs": [], "new_runs": 0,
               "estimate": est, "report": None}
     if not yes:
         log("not running (pass --yes to start)")
         return result
+    if new:  # the estimate, kept next to the runs (the measured cost lands in report.md)
+        import json
+
+        out.mkdir(parents=True, exist_ok=True)
+        (out / f"estimate_{time.strftime('%Y%m%dT%H%M%S')}.json").write_text(json.dumps({
+            "scale": recipe.scale, "devices": devices, "total_seconds": total,
+            "new": [j.name for j in new], "runs": est, "CPU_COST": CPU_COST,
+            "RKC_EVALS_PER_CYCLE": {str(k): v for k, v in RKC_EVALS_PER_CYCLE.items()}},
+            indent=1))
     ctx, timings = _ensure(recipe, out, jobs, todo, new, log)
     result["new_runs"] = len(timings)
     sections = []
@@ -80,6 +112,7 @@ def reproduce(scale: str = "tiny", out="reproduce", figures=None, *, yes: bool =
         sections.append((f, text, time.time() - t0))
     result["runs"] = [{"name": j.name, "kinds": j.kinds, **est[j.name],
                        "wall_seconds": float(runs_attr(out, j, "wall_seconds")),
+                       "measured_force_evaluations": _evaluations(out, j),
                        "new": j.name in timings} for j in todo]
     result["report"] = str(out / "report.md")
     RT.write_report(out / "report.md", recipe, ctx, result, sections)
@@ -114,7 +147,19 @@ def _ensure(recipe, out, jobs, todo, new, log):
         r = Run(out / "runs" / f"{j.name}.h5", j)
         for k in j.kinds:
             runs.setdefault(k, []).append(r)
+    # one Run per kind, except the frequency sweep and the AQS step series (a list each)
+    runs = {k: (v if k in SERIES_KINDS else [Run.joined(v)]) for k, v in runs.items()}
     phi_j = RF.phi_j_used(recipe, pks[recipe.N][1] if recipe.N in pks else None)
     return RF.Context(recipe, runs, pks, phi_j), timings
 
 
+SERIES_KINDS = ("omega", "aqs")
+
+
+def _evaluations(out, job) -> float:
+    """Force evaluations the run spent (all samples; NaN where not recorded: AQS)."""
+    from jamshear.result import read_run
+
+    r = read_run(out / "runs" / f"{job.name}.h5")
+    ev = r.integrator_force_evaluations
+    return float(np.sum(ev)) if ev is not None else float("nan")

@@ -43,7 +43,33 @@ PHIS = (0.870, 0.860, 0.850, 0.845)
 # `jamshear --cpu-devices 2 run` of 16 N = 1000 samples × 3 cycles 54 → 46 s end to end:
 # the estimates err ~15 % high for the dynamics jobs.
 CPU_COST = {"sample_step": 5e-6, "particle_step": 4.3e-8, "record_particle": 1e-6,
-            "aqs_step": 0.055}
+            "aqs_step": 0.055,
+            # underdamped leapfrog / overdamped Euler cost per step: the quick scale's
+            # underdamped run took 168 s where the Euler formula gives 65 s
+            "underdamped_factor": 2.6,
+            # RKC: seconds per force evaluation of one sample (samples run one after the
+            # other, lax.map), a + b N; CALIBRATION (see RKC_EVALS_PER_CYCLE)
+            "rkc_eval_sample": 2e-5, "rkc_eval_particle": 1.5e-7}
+# RKC force evaluations per cycle of one sample against ω (atol = 1e-8, φ = 0.87,
+# γ0 = 0.01; docs/integrators.md measured 134 749 at ω = 1e-4 and 367 341 at 1e-5 on
+# the N = 256 reference packing, first cycle); log–log interpolated in ω, and
+# extrapolated beyond the table's ends. CALIBRATION
+RKC_EVALS_PER_CYCLE = {1e-3: 4.96e4, 1e-4: 1.35e5, 1e-5: 3.67e5}
+
+
+def rkc_evals_per_cycle(omega: float) -> float:
+    """Force evaluations per cycle of one RKC sample (log–log in ω, RKC_EVALS_PER_CYCLE)."""
+    w = np.log(sorted(RKC_EVALS_PER_CYCLE))
+    e = np.log([RKC_EVALS_PER_CYCLE[x] for x in sorted(RKC_EVALS_PER_CYCLE)])
+    x = np.log(omega)
+    if x <= w[0]:
+        j = 0
+    elif x >= w[-1]:
+        j = len(w) - 2
+    else:
+        j = int(np.searchsorted(w, x)) - 1
+    slope = (e[j + 1] - e[j]) / (w[j + 1] - w[j])
+    return float(np.exp(e[j] + slope * (x - w[j])))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -69,21 +95,64 @@ class Recipe:
     aqs_steps: int = 200  # AQS strain steps per cycle (Fig. 3b, ω → 0)
     underdamped_phis: tuple = (0.870, 0.860)
     underdamped_gamma0: tuple | None = None  # default: the main γ0 sweep
+    # overdamped integrator of every overdamped run (docs/integrators.md); each recipe
+    # names it: "euler" (fixed Δt = dt, the paper's scheme) or "rkc" (adaptive, to atol)
+    integrator: str | None = None
+    atol: float = 1e-8  # RKC tolerance on positions [d0]
+    # Extras of the medium scale (the defaults keep tiny / quick / paper as they were):
+    # omega_cycles may give one n_c per ω of ``omegas``; aqs_steps may be a series of M
+    # (strain steps per cycle: convergence of the AQS limit); yield_N = 0 plans no yield
+    # runs (brackets from the sweep); the underdamped runs may have their own N, samples
+    # and n_c; separate_sweep puts the sweep groups that an ω run does not already hold
+    # into a job of their own (resumable parts; the figures join them again).
+    aqs_cycles: int | None = None  # default: omega_cycles (of the lowest ω)
+    aqs_gamma0: tuple | None = None  # default: the omega_gamma0 ≥ 1e-3
+    underdamped_N: int | None = None  # default: N
+    underdamped_samples: int | None = None  # default: samples
+    underdamped_cycles: int | None = None  # default: cycles
+    separate_sweep: bool = False
+
+    def cycles_at(self, omega: float) -> int:
+        """n_c of the frequency-sweep run at ``omega``."""
+        c = self.omega_cycles
+        if isinstance(c, (tuple, list)):
+            return int(c[[float(w) for w in self.omegas].index(float(omega))])
+        return int(c)
+
+    @property
+    def aqs_series(self) -> tuple:
+        """Strain steps per cycle M of the AQS runs (the last is the figures' main one)."""
+        a = self.aqs_steps
+        return tuple(int(x) for x in a) if isinstance(a, (tuple, list)) else (int(a),)
 
 
 RECIPES = {
     "tiny": Recipe("tiny", 64, 2, 0.05, (1e-3, 0.02, 0.1), 3, (0.5, 0.2, 0.05),
                    (1e-7, 0.01, 0.02), 3, 64, 2, 3, (1e-3, 0.02, 0.1),
-                   record_phases=24, aqs_steps=32, underdamped_gamma0=(0.02,)),
+                   record_phases=24, aqs_steps=32, underdamped_gamma0=(0.02,),
+                   integrator="euler"),
+    # quick: Euler, as its committed report (docs/figures/quick_report.md) was computed;
+    # naming it keeps that report reproducible whatever the library's default becomes
     "quick": Recipe("quick", 256, 4, 1e-2, (1e-3, 3e-3, 0.01, 0.02, 0.04, 0.08, 0.15), 20,
                     (1e-2, 3e-3, 1e-3), (1e-7, 0.01, 0.02), 10, 1000, 4, 100,
                     (0.01, 0.02, 0.03, 0.04, 0.05, 0.08), phi_j="packing",
-                    underdamped_gamma0=(1e-3, 0.01, 0.02, 0.04)),
+                    underdamped_gamma0=(1e-3, 0.01, 0.02, 0.04), integrator="euler"),
+    # medium: the paper's N and ω on one CPU core in a few hours (docs/reproduce.md):
+    # RKC for every overdamped run (9–34× fewer force evaluations than Euler at
+    # ω = 1e-4…1e-5, docs/integrators.md), the underdamped leapfrog at N = 256
+    "medium": Recipe("medium", 1000, 4, 1e-4, (1e-3, 0.01, 0.02, 0.05), 10,
+                     (1e-3, 1e-4, 1e-5), (1e-3, 1e-2, 2e-2), (10, 10, 4),
+                     0, 0, 0, (), phi_j="packing", aqs_steps=(64, 128, 256),
+                     aqs_cycles=4, aqs_gamma0=(0.01,),
+                     underdamped_N=256, underdamped_samples=4,
+                     underdamped_cycles=4, underdamped_phis=(0.870,),
+                     underdamped_gamma0=(1e-6, 1e-3, 0.01, 0.02), integrator="rkc",
+                     atol=1e-8, separate_sweep=True),
     "paper": Recipe("paper", 1000, 10, 1e-4,
                     (1e-3, 2e-3, 5e-3, 0.01, 0.02, 0.03, 0.04, 0.05, 0.08, 0.1, 0.15, 0.2), 20,
                     (1e-3, 1e-4, 1e-5), (1e-7, 0.01, 0.02), 20, 1000, 10, 100,
                     (0.01, 0.02, 0.03, 0.04, 0.05, 0.06, 0.08, 0.1), record_phases=256,
-                    phi_j="packing", aqs_steps=1000),
+                    phi_j="packing", aqs_steps=1000, integrator="rkc"),
 }
 
 # figure -> (job kinds it needs, job kinds it uses when present)
@@ -91,6 +160,7 @@ FIGURES = {
     "fig1_trajectories": (("sweep",), ()),
     "fig2_storage": (("sweep",), ("yield",)),
     "fig3_loss": (("sweep", "omega"), ("aqs",)),
+    "fig3b_residual": (("omega",), ("aqs",)),
     "fig4_schematic": ((), ()),
     "fig5_fourier": (("sweep", "omega"), ()),
     "figS_moduli_vs_cycles": (("sweep",), ()),
@@ -104,13 +174,21 @@ FIGURES = {
     "figS_ncc": (("sweep",), ()),
     "figS_theory_components": (("sweep",), ()),
     "figS_harmonics": (("sweep",), ()),
+    "figS_underdamped_trajectory": (("underdamped",), ()),
+    "figS_underdamped_fourier": (("underdamped",), ()),
     "figS_underdamped": (("underdamped",), ()),
+    "figS_energy_balance": (("underdamped",), ()),
 }
 
 
 @dataclasses.dataclass
 class Job:
-    """One batched run: every (φ, γ0) group with ``samples`` packings each."""
+    """One batched run: every (φ, γ0) group with ``samples`` packings each.
+
+    ``integrator``/``atol``: the overdamped time stepper (docs/integrators.md);
+    ``aqs_steps``: strain steps per cycle M of an AQS job; ``part``: a tag that keeps a
+    job apart from another one with the same (N, ω, n_c, samples, dynamics) (its own
+    file and checkpoint: e.g. the medium scale's γ0 sweep beside its ω run)."""
 
     kinds: list
     N: int
@@ -119,21 +197,35 @@ class Job:
     samples: int
     groups: list  # [(phi, gamma0)]
     dynamics: str = "overdamped"
+    integrator: str = "euler"
+    atol: float | None = None
+    aqs_steps: int | None = None
+    part: str = ""
 
     @property
     def name(self) -> str:
         if self.dynamics == "aqs":
-            return f"aqs_N{self.N}_nc{self.cycles}_S{self.samples}"
-        return f"{self.dynamics}_N{self.N}_w{self.omega:g}_nc{self.cycles}_S{self.samples}"
+            base = f"aqs_N{self.N}_nc{self.cycles}_S{self.samples}"
+        else:
+            base = f"{self.dynamics}_N{self.N}_w{self.omega:g}_nc{self.cycles}_S{self.samples}"
+        if self.dynamics == "overdamped" and self.integrator != "euler":
+            base += f"_{self.integrator}"
+        return base + (f"_{self.part}" if self.part else "")
 
     def key(self, recipe: Recipe) -> dict:
-        return {"N": self.N, "omega": self.omega, "cycles": self.cycles,
-                "samples": self.samples, "dynamics": self.dynamics, "dt": recipe.dt,
-                "groups": [list(g) for g in sorted(self.groups)],
-                "record_phases": recipe.record_phases, "seed": recipe.seed,
-                "aqs_steps": recipe.aqs_steps if self.dynamics == "aqs" else None}
+        """What the cached file must have been made with (Euler keys as before RKC, so
+        files of the quick scale stay valid)."""
+        k = {"N": self.N, "omega": self.omega, "cycles": self.cycles,
+             "samples": self.samples, "dynamics": self.dynamics, "dt": recipe.dt,
+             "groups": [list(g) for g in sorted(self.groups)],
+             "record_phases": recipe.record_phases, "seed": recipe.seed,
+             "aqs_steps": self.aqs_steps if self.dynamics == "aqs" else None}
+        if self.dynamics == "overdamped" and self.integrator != "euler":
+            k.update(integrator=self.integrator, atol=self.atol)
+        return k
 
     def steps(self) -> int:
+        """Time steps of an Euler / leapfrog run (RKC: the points of its phase grid)."""
         from jamshear.protocol import steps_per_cycle
 
         return self.cycles * steps_per_cycle(self.omega, 0.05)
@@ -141,30 +233,54 @@ class Job:
 
 def plan(recipe: Recipe) -> list[Job]:
     """All jobs of a recipe (independent of the figures selected, so caching is too);
-    jobs with equal (N, ω, n_c, samples, dynamics) are merged into one batch."""
+    jobs with equal (N, ω, n_c, samples, dynamics, part) are merged into one batch.
+    Jobs run cheapest first (by :func:`estimate`), so an interrupted reproduce has
+    finished as many complete runs as it could."""
     r = recipe
+    if r.integrator not in ("euler", "rkc"):
+        raise ParameterError(f"recipe {r.scale!r}: integrator={r.integrator!r} must be "
+                             "named ('euler' or 'rkc'; docs/integrators.md)")
     phi0 = max(r.phis)
-    jobs = [Job(["sweep"], r.N, r.omega, r.cycles, r.samples,
-                [(p, g) for p in r.phis for g in r.gamma0])]
-    jobs += [Job(["omega"], r.N, w, r.omega_cycles, r.samples,
-                 [(phi0, g) for g in r.omega_gamma0]) for w in r.omegas]
-    jobs.append(Job(["yield"], r.yield_N, r.omega, r.yield_cycles, r.yield_samples,
-                    [(p, g) for p in r.phis for g in r.yield_gamma0]))
-    jobs.append(Job(["aqs"], r.N, 0.0, r.omega_cycles, r.samples,
-                    [(phi0, g) for g in r.omega_gamma0 if g >= 1e-3], "aqs"))
-    jobs.append(Job(["underdamped"], r.N, r.omega, r.cycles, r.samples,
+    od = {"integrator": r.integrator, "atol": r.atol if r.integrator == "rkc" else None}
+    jobs = [Job(["omega"], r.N, w, r.cycles_at(w), r.samples,
+                [(phi0, g) for g in r.omega_gamma0], **od) for w in r.omegas]
+    sweep = [(p, g) for p in r.phis for g in r.gamma0]
+    part = ""
+    if r.separate_sweep:
+        held = {g for j in jobs if j.omega == r.omega and j.cycles == r.cycles
+                for g in j.groups}
+        sweep = [x for x in sweep if x not in held]
+        part = "sweep"
+        for j in jobs:
+            if j.omega == r.omega and j.cycles == r.cycles:
+                j.kinds.append("sweep")
+    if sweep:
+        jobs.insert(0 if not r.separate_sweep else len(jobs),
+                    Job(["sweep"], r.N, r.omega, r.cycles, r.samples, sweep, part=part, **od))
+    if r.yield_N:
+        jobs.append(Job(["yield"], r.yield_N, r.omega, r.yield_cycles, r.yield_samples,
+                        [(p, g) for p in r.phis for g in r.yield_gamma0], **od))
+    aqs_g = r.aqs_gamma0 or tuple(g for g in r.omega_gamma0 if g >= 1e-3)
+    series = r.aqs_series
+    for M in series:
+        jobs.append(Job(["aqs"], r.N, 0.0, r.aqs_cycles or r.cycles_at(min(r.omegas)),
+                        r.samples, [(phi0, g) for g in aqs_g], "aqs", aqs_steps=M,
+                        part=f"M{M}" if len(series) > 1 else ""))
+    jobs.append(Job(["underdamped"], r.underdamped_N or r.N, r.omega,
+                    r.underdamped_cycles or r.cycles, r.underdamped_samples or r.samples,
                     [(p, g) for p in r.underdamped_phis
                      for g in (r.underdamped_gamma0 or r.gamma0)], "underdamped"))
     merged: dict[tuple, Job] = {}
     for j in jobs:
-        k = (j.N, j.omega, j.cycles, j.samples, j.dynamics)
+        k = (j.N, j.omega, j.cycles, j.samples, j.dynamics, j.part, j.aqs_steps)
         if k in merged:
             m = merged[k]
             m.kinds += [x for x in j.kinds if x not in m.kinds]
             m.groups += [g for g in j.groups if g not in m.groups]
         else:
             merged[k] = j
-    return list(merged.values())
+    # cheapest first (stable): an interrupted reproduce has finished the most runs
+    return sorted(merged.values(), key=lambda j: estimate(j, recipe)["cpu_seconds"])
 
 
 CHEAP_OPTIONAL = {"aqs"}  # optional kinds run whenever a selected figure can use them
@@ -189,20 +305,34 @@ def needed_jobs(jobs: list[Job], figures, recipe: Recipe | None = None,
 
 def estimate(job: Job, recipe: Recipe, devices: int = 1) -> dict:
     """Particle-steps and a wall-time estimate (``CPU_COST``) of one job whose samples
-    are split over ``devices`` CPU devices (cores)."""
+    are split over ``devices`` CPU devices (cores).
+
+    Euler / leapfrog: steps × samples per device × (a + b N) (+ the recorded phases);
+    RKC: samples per device × n_c × force evaluations per cycle (RKC_EVALS_PER_CYCLE at
+    this ω) × seconds per evaluation (a + b N); AQS: strain steps × samples × 0.055 s
+    × N/256. Returns samples, steps, particle_steps, force_evaluations, cpu_seconds."""
     S = job.samples * len(job.groups)
     if job.dynamics == "aqs":  # one device, samples vmapped; cost ∝ N (FIRE iterations)
-        steps = job.cycles * recipe.aqs_steps
+        steps = job.cycles * (job.aqs_steps or recipe.aqs_series[-1])
         ps = S * job.N * steps
         sec = steps * S * CPU_COST["aqs_step"] * job.N / 256
-        return {"samples": S, "steps": steps, "particle_steps": ps, "cpu_seconds": sec}
+        return {"samples": S, "steps": steps, "particle_steps": ps,
+                "force_evaluations": float("nan"), "cpu_seconds": sec}
     steps = job.steps()
     records = 2 * recipe.record_phases
-    ps = S * job.N * steps
     per_device = -(-S // max(1, devices))
-    sec = (steps * per_device * (CPU_COST["sample_step"] + job.N * CPU_COST["particle_step"])
-           + records * S * job.N * CPU_COST["record_particle"])
-    return {"samples": S, "steps": steps, "particle_steps": ps, "cpu_seconds": sec}
+    rec = records * S * job.N * CPU_COST["record_particle"]
+    if job.dynamics == "overdamped" and job.integrator == "rkc":
+        ev = rkc_evals_per_cycle(job.omega) * job.cycles
+        sec = per_device * ev * (CPU_COST["rkc_eval_sample"]
+                                 + job.N * CPU_COST["rkc_eval_particle"]) + rec
+        return {"samples": S, "steps": steps, "particle_steps": S * job.N * ev,
+                "force_evaluations": S * ev, "cpu_seconds": sec}
+    f = CPU_COST["underdamped_factor"] if job.dynamics == "underdamped" else 1.0
+    sec = f * steps * per_device * (CPU_COST["sample_step"]
+                                    + job.N * CPU_COST["particle_step"]) + rec
+    return {"samples": S, "steps": steps, "particle_steps": S * job.N * steps,
+            "force_evaluations": float(S * steps), "cpu_seconds": sec}
 
 
 # ------------------------------------------------------------------ packings and runs
@@ -257,41 +387,83 @@ def _select(pk, recipe: Recipe, job: Job, samples_per_phi: int):
     return pk.select(idx), np.asarray(g0)
 
 
+class _Progress:
+    """Run hook: one log line per finished cycle (wall time, median G', G'' of the
+    batch), and the wall seconds spent on the job so far in ``<name>.wall`` (kept over
+    interruptions, so a resumed job reports its whole cost)."""
+
+    def __init__(self, job: Job, path: Path, log):
+        self.job, self.log, self.wall = job, log, path.with_suffix(".wall")
+        self.before = float(self.wall.read_text()) if self.wall.exists() else 0.0
+        self.t0 = time.time()
+
+    def spent(self) -> float:
+        return self.before + time.time() - self.t0
+
+    def save(self):
+        self.wall.write_text(f"{self.spent():.1f}")
+
+    def cycle_end(self, cycle, info):
+        self.save()
+        self.log(f"  {self.job.name}: cycle {cycle}/{self.job.cycles}, {self.spent():.0f} s "
+                 f"so far; median G' {np.median(info['G_storage']):.4g}, G'' "
+                 f"{np.median(info['G_loss']):.4g}", flush=True)
+
+
 def run_job(job: Job, recipe: Recipe, pk_all, samples_per_phi: int, out: Path, log=print):
-    """Run (or resume) one job and write ``out/runs/<name>.h5``; returns wall seconds."""
+    """Run (or resume) one job and write ``out/runs/<name>.h5``; returns the wall seconds
+    spent on it (over all calls, if it was interrupted and resumed)."""
     from jamshear import oscillatory as R
     from jamshear.io import packing_hash
 
     pk, g0 = _select(pk_all, recipe, job, samples_per_phi)
     path = out / "runs" / f"{job.name}.h5"
+    path.parent.mkdir(parents=True, exist_ok=True)
     ckpt = path.with_suffix(".ckpt")
     meta = {"reproduce_key": json.dumps(job.key(recipe)), "phi_nominal":
             [float(p) for p, _ in job.groups for _ in range(job.samples)]}
-    t0 = time.time()
+    hook = _Progress(job, path, _flushing(log))
     if job.dynamics == "aqs":
         from jamshear.aqs import run_aqs
 
-        res = run_aqs(pk, g0, job.cycles, steps_per_cycle=recipe.aqs_steps, meta=meta,
+        res = run_aqs(pk, g0, job.cycles, steps_per_cycle=job.aqs_steps, meta=meta,
                       record_cycles=2)
     else:
+        od = job.dynamics == "overdamped"
         cfg = R.make_config(g0, job.omega, samples=pk.n_samples, dt=recipe.dt,
                             cycles=job.cycles, record_phases=recipe.record_phases,
-                            dynamics=job.dynamics)
+                            dynamics=job.dynamics,
+                            integrator=job.integrator if od else "euler",
+                            **({"atol": job.atol} if od and job.atol else {}))
         resume = ckpt.exists()
+        if resume:
+            log(f"  resuming {job.name} from {ckpt.name}")
         try:
-            res = R.run(pk, cfg, checkpoint=ckpt, resume=resume, progress=False, meta=meta)
+            res = R.run(pk, cfg, checkpoint=ckpt, resume=resume, progress=False, meta=meta,
+                        hook=hook)
         except ParameterError:
             if not resume:
                 raise
             log(f"  checkpoint {ckpt.name} does not match: starting afresh")
             ckpt.unlink()
-            res = R.run(pk, cfg, checkpoint=ckpt, progress=False, meta=meta)
-    res.attrs["wall_seconds"] = time.time() - t0
+            res = R.run(pk, cfg, checkpoint=ckpt, progress=False, meta=meta, hook=hook)
+    res.attrs["wall_seconds"] = hook.spent()
     res.attrs["packings_hash"] = packing_hash(pk_all)
     R.write_run(path, res)
-    if ckpt.exists():
-        os.unlink(ckpt)
-    return time.time() - t0
+    for p in (ckpt, hook.wall):
+        if p.exists():
+            os.unlink(p)
+    return float(res.attrs["wall_seconds"])
+
+
+def _flushing(log):
+    """``log`` that accepts ``flush=`` (print does; a test's lambda may not)."""
+    def f(msg, flush=False):
+        try:
+            log(msg, flush=flush)
+        except TypeError:
+            log(msg)
+    return f
 
 
 def _same(stored, want: dict) -> bool:
@@ -318,21 +490,38 @@ def cached(job: Job, recipe: Recipe, out: Path) -> bool:
 
 
 class Run:
-    """A finished run file: small datasets in memory, trajectories read on demand."""
+    """A finished run, read with :func:`jamshear.read_run`: ``data`` is the file's
+    ``{dataset name: array}``, ``attrs`` its attributes, ``result`` the RunResult."""
 
-    SMALL = ("gamma0", "phi", "G_storage", "G_loss", "G_storage_n", "G_loss_n",
-             "G_storage_cycle", "G_loss_cycle", "dr", "absorbing", "N_cc", "box_size",
-             "diameters", "fourier/R", "fourier/a", "fourier/b", "trajectory/theta")
-
-    def __init__(self, path, job: Job):
-        from jamshear.io import open_h5, read_attrs
+    def __init__(self, path, job: Job, result=None):
+        from jamshear.result import read_run
 
         self.path, self.job = Path(path), job
-        with open_h5(path, kind="run") as f:
-            self.data = {k: np.asarray(f[k][()]) for k in self.SMALL if k in f}
-            self.attrs = read_attrs(f)
+        self.result = read_run(path) if result is None else result
+        self.data = self.result.data
+        self.attrs = self.result.attrs
         self.phi_nominal = np.asarray(self.attrs["phi_nominal"], float)
         self._theory = None
+
+    @classmethod
+    def joined(cls, runs: list["Run"]) -> "Run":
+        """Several runs of one kind (same N, ω, n_c: e.g. the medium scale's sweep in two
+        files) as one, samples in the order given (:func:`jamshear.result.concat`)."""
+        if len(runs) == 1:
+            return runs[0]
+        from jamshear.result import concat
+
+        j0 = runs[0].job
+        if any((r.job.N, r.job.omega, r.job.cycles) != (j0.N, j0.omega, j0.cycles)
+               for r in runs):
+            raise ParameterError("runs of one kind to join differ in N, omega or cycles: "
+                                 + ", ".join(r.job.name for r in runs))
+        res = concat([r.result for r in runs])
+        attrs = dict(res.attrs)
+        attrs["phi_nominal"] = [float(p) for r in runs for p in r.phi_nominal]
+        job = dataclasses.replace(j0, kinds=list(j0.kinds),
+                                  groups=[g for r in runs for g in r.job.groups])
+        return cls(runs[0].path, job, res.replace(attrs=attrs))
 
     def idx(self, phi, gamma0, absorbing_only=False):
         sel = (np.isclose(self.phi_nominal, phi) & np.isclose(self.data["gamma0"], gamma0,
@@ -342,10 +531,7 @@ class Run:
         return np.flatnonzero(sel)
 
     def read(self, name, sample):
-        from jamshear.io import open_h5
-
-        with open_h5(self.path, kind="run") as f:
-            return np.asarray(f[name][sample])
+        return np.asarray(self.data[name][sample])
 
     @property
     def theory(self) -> dict:

@@ -64,9 +64,12 @@ def write_report(path, recipe, ctx, result, sections):
 
     from jamshear.io import atomic_path
 
+    integ = {"euler": "overdamped explicit Euler (fixed Δt = dt)",
+             "rkc": f"overdamped RKC2, adaptive, atol = {recipe.atol:g} d0 "
+                    "(docs/integrators.md)"}.get(recipe.integrator, str(recipe.integrator))
     lines = [f"# jamshear reproduce — scale `{recipe.scale}`\n",
-             "Parameters (k = d0 = ζ = 1; overdamped Euler in fractional coordinates, "
-             "docs/model.md §2):\n", table(["parameter", "value"],
+             f"Parameters (k = d0 = ζ = 1; {integ}; underdamped: leapfrog at Δt = dt; "
+             "fractional coordinates, docs/model.md §2):\n", table(["parameter", "value"],
                                    [(k, str(v)) for k, v in dataclasses.asdict(recipe).items()]),
              f"\nφ_J = {ctx.phi_j:.4f} ({ctx.phi_j_note}).\n",
              "How to read the numbers: every \"±\" is the standard error of the mean over "
@@ -75,11 +78,13 @@ def write_report(path, recipe, ctx, result, sections):
              "binomial standard error √(f(1−f)/n) and k/n; theory values (G'_T, G''_T and "
              "their components) are means over the absorbing samples only, so compare them "
              "with the absorbing-only G', G''.\n", "## Runs\n",
-             table(["run", "used for", "samples", "steps", "particle-steps",
-                     "estimated min", "wall s", "this call"],
-                    [(r["name"], ",".join(r["kinds"]), r["samples"], r["steps"],
-                      f"{r['particle_steps']:.3g}", r["cpu_seconds"] / 60, r["wall_seconds"],
-                      "ran" if r["new"] else "cached") for r in result["runs"]])]
+             table(["run", "used for", "samples", "steps", "force evaluations (estimated)",
+                    "force evaluations (run)", "estimated min", "wall s", "this call"],
+                   [(r["name"], ",".join(r["kinds"]), r["samples"], r["steps"],
+                     f"{r.get('force_evaluations', float('nan')):.3g}",
+                     f"{r.get('measured_force_evaluations', float('nan')):.3g}",
+                     r["cpu_seconds"] / 60, r["wall_seconds"],
+                     "ran" if r["new"] else "cached") for r in result["runs"]])]
     if result["skipped"]:
         lines += ["\nSkipped figures:\n"] + [f"- {k}: {v}" for k, v in result["skipped"].items()]
     for name, text, sec in sections:

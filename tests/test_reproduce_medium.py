@@ -1,0 +1,180 @@
+"""jamshear reproduce --scale medium: its run list, integrators, cost estimate, and that
+a reproduce killed in the middle resumes where it stopped (toy sizes)."""
+
+import dataclasses
+import os
+import signal
+
+import numpy as np
+import pytest
+
+from jamshear import reproduce as RP
+from jamshear.checks import ParameterError
+from jamshear.cli import main
+from jamshear.reproduce import figures as RF
+from jamshear.reproduce import recipes as RR
+
+
+def test_medium_plans_the_issue_runs_on_rkc():
+    r = RP.RECIPES["medium"]
+    jobs = RP.plan(r)
+    names = [j.name for j in jobs]
+    assert len(set(names)) == len(names)
+    om = {j.omega: j for j in jobs if "omega" in j.kinds}
+    assert sorted(om) == [1e-5, 1e-4, 1e-3]
+    for j in om.values():  # N = 1000, φ = 0.87, γ0 ∈ {1e-3, 1e-2, 2e-2}
+        assert j.N == 1000 and sorted(j.groups) == [(0.87, 1e-3), (0.87, 0.01), (0.87, 0.02)]
+    # Figs. 2, 3(a) at ω = 1e-4 for the paper's four φ: the ω run holds the φ = 0.87
+    # groups it shares with the sweep, the sweep's own part holds the rest, no group twice
+    sweep = [j for j in jobs if "sweep" in j.kinds]
+    assert {j.omega for j in sweep} == {1e-4} and om[1e-4] in sweep
+    groups = [g for j in sweep for g in j.groups]
+    assert len(groups) == len(set(groups))
+    assert set(groups) >= {(p, g) for p in RP.PHIS for g in r.gamma0}
+    assert {p for p, _ in groups} == set(RP.PHIS)
+    for j in jobs:
+        if j.dynamics == "overdamped":
+            assert j.integrator == "rkc" and j.atol == 1e-8 and "_rkc" in j.name
+            assert j.key(r)["integrator"] == "rkc"
+    ud = [j for j in jobs if j.dynamics == "underdamped"]
+    assert len(ud) == 1 and ud[0].N == 256 and (0.87, 1e-6) in ud[0].groups
+    aqs = [j for j in jobs if j.dynamics == "aqs"]
+    assert [j.aqs_steps for j in aqs] == [64, 128, 256] and len({j.name for j in aqs}) == 3
+    assert not [j for j in jobs if "yield" in j.kinds]
+
+
+def test_every_recipe_names_its_integrator_and_quick_stays_euler():
+    for name, r in RP.RECIPES.items():
+        assert r.integrator in ("euler", "rkc"), name
+        RP.plan(r)
+    with pytest.raises(ParameterError, match="integrator"):
+        RP.plan(dataclasses.replace(RP.RECIPES["tiny"], integrator=None))
+    # the quick scale's committed report (docs/figures/quick_report.md, "Runs") was made
+    # with Euler under these names and keys: they must not change
+    quick = RP.plan(RP.RECIPES["quick"])
+    assert {j.name for j in quick} == {
+        "overdamped_N256_w0.01_nc20_S4", "overdamped_N256_w0.01_nc10_S4",
+        "overdamped_N256_w0.003_nc10_S4", "overdamped_N256_w0.001_nc10_S4",
+        "overdamped_N1000_w0.01_nc100_S4", "underdamped_N256_w0.01_nc20_S4",
+        "aqs_N256_nc10_S4"}
+    for j in quick:
+        assert "integrator" not in j.key(RP.RECIPES["quick"]) and j.integrator == "euler"
+
+
+def test_rkc_cost_model_follows_the_measured_evaluation_counts():
+    # the table's nodes are returned exactly; between and beyond them the count is
+    # monotone in ω (fewer evaluations per cycle at higher ω)
+    for w, ev in RR.RKC_EVALS_PER_CYCLE.items():
+        assert RR.rkc_evals_per_cycle(w) == pytest.approx(ev, rel=1e-12)
+    ws = np.logspace(-6, -2, 9)
+    ev = [RR.rkc_evals_per_cycle(w) for w in ws]
+    assert all(a > b for a, b in zip(ev, ev[1:]))
+    r = RP.RECIPES["medium"]
+    jobs = {j.omega: j for j in RP.plan(r) if "omega" in j.kinds}
+    e4, e5 = (RP.estimate(jobs[w], r) for w in (1e-4, 1e-5))
+    # same samples: the cost ratio is the ratio of evaluations per cycle × n_c
+    ratio = (RR.rkc_evals_per_cycle(1e-5) * jobs[1e-5].cycles
+             / (RR.rkc_evals_per_cycle(1e-4) * jobs[1e-4].cycles))
+    rec = lambda j: 2 * r.record_phases * e4["samples"] * 1000 * RR.CPU_COST["record_particle"]  # noqa: E731
+    assert (e5["cpu_seconds"] - rec(jobs[1e-5])) / (e4["cpu_seconds"] - rec(jobs[1e-4])) \
+        == pytest.approx(ratio * e5["samples"] / e4["samples"], rel=1e-9)
+    # an Euler run at ω = 1e-4 would need 1 256 638 evaluations per cycle and sample
+    euler = dataclasses.replace(jobs[1e-4], integrator="euler", atol=None)
+    assert RP.estimate(euler, r)["force_evaluations"] == e4["samples"] * 10 * 1256638
+
+
+def test_medium_dry_run_prints_the_estimate_and_starts_nothing(tmp_path, capsys):
+    out = tmp_path / "medium"
+    assert main(["reproduce", "--scale", "medium", "--out", str(out), "--dry-run"]) == 0
+    text = capsys.readouterr().out
+    assert "estimated wall time" in text and "integrator rkc" in text
+    assert "overdamped_N1000_w1e-05_nc" in text and "force evaluations" in text
+    assert not out.exists()
+
+
+def test_sign_reliable_after():
+    G = np.array([[-1.0, 2, 3, 4], [1, -1, 1, 1], [1, 1, 1, 1]])
+    assert RF.sign_reliable_after(G) == 3
+    assert RF.sign_reliable_after(np.ones((2, 3))) == 1
+    assert RF.sign_reliable_after(np.array([[1.0, -1]])) == 3
+
+
+def _toy():
+    """One φ, N = 16, RKC, a high ω: a few seconds of dynamics per job."""
+    return RP.Recipe("toy", 16, 2, 0.5, (0.01,), 3, (0.5, 0.2), (0.01,), 3, 0, 0, 0, (),
+                     phis=(0.87,), record_phases=8, aqs_steps=(16,), aqs_cycles=1,
+                     underdamped_phis=(0.87,), underdamped_gamma0=(0.01,),
+                     underdamped_cycles=2, integrator="rkc", atol=1e-8)
+
+
+@pytest.mark.slow
+def test_killed_reproduce_resumes_where_it_stopped(tmp_path, monkeypatch):
+    """A reproduce stopped by SIGTERM inside its second run keeps the first run's file,
+    resumes the second from its checkpoint, and ends with the numbers of a run that was
+    never stopped (RKC repeats the same operations after a resume)."""
+    from jamshear.oscillatory import Interrupted
+    from jamshear.result import read_run
+
+    r = _toy()
+    out = tmp_path / "toy"
+    figs = ["fig3b_residual"]
+    jobs = RP.plan(r)
+    first = [j for j in jobs if j.omega == 0.5 and j.dynamics == "overdamped"][0]
+    second = [j for j in jobs if j.omega == 0.2][0]
+    orig = RR._Progress.cycle_end
+    killed = []
+
+    def cycle_end(self, cycle, info):
+        orig(self, cycle, info)
+        if self.job.name == second.name and cycle == 1 and not killed:
+            killed.append(cycle)
+            os.kill(os.getpid(), signal.SIGTERM)  # what a killed reproduce receives
+
+    monkeypatch.setattr(RR._Progress, "cycle_end", cycle_end)
+    with pytest.raises(Interrupted):
+        RP.reproduce(recipe=r, out=out, figures=figs, log=lambda *a: None)
+    runs = out / "runs"
+    assert (runs / f"{first.name}.h5").exists() and not (runs / f"{first.name}.ckpt").exists()
+    assert (runs / f"{second.name}.ckpt").exists() and not (runs / f"{second.name}.h5").exists()
+    assert float((runs / f"{second.name}.wall").read_text()) > 0
+    mtime = (runs / f"{first.name}.h5").stat().st_mtime
+    lines = []
+    res = RP.reproduce(recipe=r, out=out, figures=figs, log=lines.append)
+    assert any(f"resuming {second.name}" in str(x) for x in lines)
+    assert (runs / f"{first.name}.h5").stat().st_mtime == mtime
+    assert not list(runs.glob("*.ckpt")) and not list(runs.glob("*.wall"))
+    assert "fig3b_residual" in res["figures"]
+    resumed = read_run(runs / f"{second.name}.h5")
+    # the same job never interrupted, in another directory
+    pk, _ = RR.packings_for(r, 16, 2, out, log=lambda *a: None)
+    RR.run_job(second, r, pk, 2, tmp_path / "fresh", log=lambda *a: None)
+    fresh = read_run(tmp_path / "fresh" / "runs" / f"{second.name}.h5")
+    np.testing.assert_array_equal(resumed.G_loss, fresh.G_loss)
+    np.testing.assert_array_equal(resumed.strobe_positions, fresh.strobe_positions)
+    assert resumed.attrs["integrator"] == "rkc"
+
+
+@pytest.mark.slow
+def test_toy_residual_loss_tables_and_energy_balance(tmp_path):
+    """Fig. 3(b)'s excess is G'' − G''_lin per packing; at γ0 → 0 it must vanish against
+    the exact linear response (an independent calculation), and the underdamped energy
+    balance W = D + ΔU + ΔK must close (docs/underdamped.md: < 2e-3 of W)."""
+    from jamshear.reproduce.pipeline import _ensure
+
+    r = dataclasses.replace(_toy(), omega_gamma0=(1e-7, 0.01), underdamped_gamma0=(1e-6,))
+    out = tmp_path / "toy"
+    res = RP.reproduce(recipe=r, out=out, figures=["fig3b_residual", "figS_energy_balance"],
+                       log=lambda *a: None)
+    assert set(res["figures"]) == {"fig3b_residual", "figS_energy_balance"}
+    jobs = [j for j in RP.plan(r) if RR.cached(j, r, out)]
+    ctx, _ = _ensure(r, out, jobs, jobs, [], lambda *a: None)
+    rows, aqs = RF.residual_loss(ctx)
+    small = [x for x in rows if x["gamma0"] == 1e-7]
+    assert len(small) == 2
+    for x in small:  # the last of 3 cycles from rest at ω = 0.5, 0.2 vs the exact steady LR
+        assert abs(x["ex"]) < 0.05 * x["lin"]
+    assert [a["M"] for a in aqs] == [16]
+    eb = RF.energy_balance(ctx.run("underdamped"))
+    np.testing.assert_array_less(np.abs(eb["closure"]), 2e-3 * np.abs(eb["W"]).max())
+    report = (out / "report.md").read_text()
+    assert "Verdict" in report and "sign reliable" in report
