@@ -100,18 +100,20 @@ def test_sign_reliable_after():
 
 
 def _toy():
-    """One φ, N = 16, RKC, a high ω: a few seconds of dynamics per job."""
-    return RP.Recipe("toy", 16, 2, 0.5, (0.01,), 3, (0.5, 0.2), (0.01,), 3, 0, 0, 0, (),
+    """One φ, N = 16, RKC at one high ω (one compilation), AQS, underdamped: a few
+    seconds of dynamics per job (the time goes into compiling)."""
+    return RP.Recipe("toy", 16, 2, 0.5, (0.01,), 3, (0.5,), (1e-7, 0.01), 3, 0, 0, 0, (),
                      phis=(0.87,), record_phases=8, aqs_steps=(16,), aqs_cycles=1,
-                     underdamped_phis=(0.87,), underdamped_gamma0=(0.01,),
+                     aqs_gamma0=(0.01,), underdamped_phis=(0.87,), underdamped_gamma0=(1e-6,),
                      underdamped_cycles=2, integrator="rkc", atol=1e-8)
 
 
 @pytest.mark.slow
 def test_killed_reproduce_resumes_where_it_stopped(tmp_path, monkeypatch):
-    """A reproduce stopped by SIGTERM inside its second run keeps the first run's file,
-    resumes the second from its checkpoint, and ends with the numbers of a run that was
-    never stopped (RKC repeats the same operations after a resume)."""
+    """A reproduce stopped by SIGTERM inside its second run (the RKC one, after the AQS
+    run) keeps the first run's file, resumes the second from its checkpoint, and ends with
+    the numbers of a run that was never stopped (RKC repeats the same operations after a
+    resume)."""
     from jamshear.oscillatory import Interrupted
     from jamshear.result import read_run
 
@@ -119,8 +121,9 @@ def test_killed_reproduce_resumes_where_it_stopped(tmp_path, monkeypatch):
     out = tmp_path / "toy"
     figs = ["fig3b_residual"]
     jobs = RP.plan(r)
-    first = [j for j in jobs if j.omega == 0.5 and j.dynamics == "overdamped"][0]
-    second = [j for j in jobs if j.omega == 0.2][0]
+    first = [j for j in jobs if j.dynamics == "aqs"][0]
+    second = [j for j in jobs if j.dynamics == "overdamped"][0]
+    assert jobs.index(first) < jobs.index(second)  # cheapest first
     orig = RR._Progress.cycle_end
     killed = []
 
@@ -161,7 +164,7 @@ def test_toy_residual_loss_tables_and_energy_balance(tmp_path):
     balance W = D + ΔU + ΔK must close (docs/underdamped.md: < 2e-3 of W)."""
     from jamshear.reproduce.pipeline import _ensure
 
-    r = dataclasses.replace(_toy(), omega_gamma0=(1e-7, 0.01), underdamped_gamma0=(1e-6,))
+    r = _toy()
     out = tmp_path / "toy"
     res = RP.reproduce(recipe=r, out=out, figures=["fig3b_residual", "figS_energy_balance"],
                        log=lambda *a: None)
@@ -170,8 +173,8 @@ def test_toy_residual_loss_tables_and_energy_balance(tmp_path):
     ctx, _ = _ensure(r, out, jobs, jobs, [], lambda *a: None)
     rows, aqs = RF.residual_loss(ctx)
     small = [x for x in rows if x["gamma0"] == 1e-7]
-    assert len(small) == 2
-    for x in small:  # the last of 3 cycles from rest at ω = 0.5, 0.2 vs the exact steady LR
+    assert len(small) == 1
+    for x in small:  # the last of 3 cycles from rest at ω = 0.5 vs the exact steady LR
         assert abs(x["ex"]) < 0.05 * x["lin"]
     assert [a["M"] for a in aqs] == [16]
     eb = RF.energy_balance(ctx.run("underdamped"))

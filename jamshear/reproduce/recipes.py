@@ -300,7 +300,7 @@ def needed_jobs(jobs: list[Job], figures, recipe: Recipe | None = None,
                 if k in j.kinds and j not in sel and (
                         k in CHEAP_OPTIONAL or (out is not None and cached(j, recipe, out))):
                     sel.append(j)
-    return sel
+    return [j for j in jobs if j in sel]  # in the plan's order: cheapest first
 
 
 def estimate(job: Job, recipe: Recipe, devices: int = 1) -> dict:
@@ -427,7 +427,7 @@ def run_job(job: Job, recipe: Recipe, pk_all, samples_per_phi: int, out: Path, l
         from jamshear.aqs import run_aqs
 
         res = run_aqs(pk, g0, job.cycles, steps_per_cycle=job.aqs_steps, meta=meta,
-                      record_cycles=2)
+                      record_cycles=min(2, job.cycles))
     else:
         od = job.dynamics == "overdamped"
         cfg = R.make_config(g0, job.omega, samples=pk.n_samples, dt=recipe.dt,
