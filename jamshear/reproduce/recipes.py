@@ -48,12 +48,16 @@ CPU_COST = {"sample_step": 5e-6, "particle_step": 4.3e-8, "record_particle": 1e-
             # underdamped run took 168 s where the Euler formula gives 65 s
             "underdamped_factor": 2.6,
             # RKC: seconds per force evaluation of one sample (samples run one after the
-            # other, lax.map), a + b N; CALIBRATION (see RKC_EVALS_PER_CYCLE)
+            # other, lax.map), a + b N: 58 µs at N = 256 is docs/integrators.md's 8.6 s
+            # per 134 749 evaluations (ω = 1e-4, loaded machine); the split into a and
+            # b N is assumed (b from the Euler per-particle cost × 3.5), to be replaced
+            # by the medium run's measured cost (its log and report.md)
             "rkc_eval_sample": 2e-5, "rkc_eval_particle": 1.5e-7}
 # RKC force evaluations per cycle of one sample against ω (atol = 1e-8, φ = 0.87,
 # γ0 = 0.01; docs/integrators.md measured 134 749 at ω = 1e-4 and 367 341 at 1e-5 on
-# the N = 256 reference packing, first cycle); log–log interpolated in ω, and
-# extrapolated beyond the table's ends. CALIBRATION
+# the N = 256 reference packing, first cycle); ω = 1e-3 is the log–log extrapolation of
+# those two (not measured). Log–log interpolated in ω, extrapolated beyond the ends.
+# Plastic samples (large γ0, low φ) need more evaluations: the sweep's estimate is low.
 RKC_EVALS_PER_CYCLE = {1e-3: 4.96e4, 1e-4: 1.35e5, 1e-5: 3.67e5}
 
 
