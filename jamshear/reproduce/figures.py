@@ -536,8 +536,26 @@ def figS_underdamped(ctx):
                  "figure draws the all-sample G', G'').\n\n"
                  + table(["phi", "gamma0", "G' (all)", "G' (absorbing)", "G'_T", "G'' (all)",
                           "G'' (absorbing)", "G''_T", "fraction absorbing ± binomial SE (k/n)"],
-                         rows) + "\nPaper (Figs. S3, S4): same SAS and residual G'' as the "
-                 "overdamped model.\n")
+                         rows) + _underdamped_shape(phis, gs, HA, HT)
+                 + "\nPaper (Figs. S3, S4): same SAS and residual G'' as the "
+                 "overdamped model; G'' does not strongly depend on φ and γ0, and G''_T "
+                 "reproduces it.\n")
+
+
+def _underdamped_shape(phis, gs, HA, HT) -> str:
+    """How flat G'' is in γ0 and how close G''_T is, absorbing samples (numbers)."""
+    out = []
+    for a, p in enumerate(phis):
+        ok = np.flatnonzero(np.isfinite(HA[a]) & (HA[a] > 0))
+        if ok.size < 2:
+            continue
+        lo, hi = ok[0], ok[-1]
+        dev = np.abs(HT[a, ok] / HA[a, ok] - 1)
+        out.append(f"φ = {p:.3f}: absorbing G'' at γ0 = {gs[hi]:g} is {HA[a, hi] / HA[a, lo]:.3g}× "
+                   f"that at {gs[lo]:g}; |G''_T/G'' − 1| = "
+                   + ", ".join(f"{x:.2f}" for x in dev) + " over γ0 = "
+                   + ", ".join(f"{gs[i]:g}" for i in ok) + ".")
+    return ("\n" + "\n".join(out) + "\n") if out else ""
 
 
 # ------------------------------------------------------------------ the residual loss
