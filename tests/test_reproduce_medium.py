@@ -183,3 +183,30 @@ def test_toy_residual_loss_tables_and_energy_balance(tmp_path):
     np.testing.assert_array_less(np.abs(eb["closure"]), 5e-3 * np.abs(eb["W"]))
     report = (out / "report.md").read_text()
     assert "Verdict" in report and "sign reliable" in report
+
+
+@pytest.mark.slow
+def test_separate_sweep_part_is_joined_for_the_figures(tmp_path):
+    """medium's sweep lives in two files (the ω run's φ0 groups and the rest): the figures
+    see one run holding every group once, with each file's numbers unchanged."""
+    from jamshear.reproduce.pipeline import _ensure
+    from jamshear.result import read_run
+
+    r = dataclasses.replace(_toy(), gamma0=(0.01, 0.02), separate_sweep=True)
+    jobs = RP.plan(r)
+    parts = [j for j in jobs if "sweep" in j.kinds]
+    assert len(parts) == 2 and {j.part for j in parts} == {"", "sweep"}
+    out = tmp_path / "toy"
+    res = RP.reproduce(recipe=r, out=out, figures=["fig2_storage", "fig3_loss"],
+                       log=lambda *a: None)
+    assert {"fig2_storage", "fig3_loss"} <= set(res["figures"])
+    done = [j for j in jobs if RR.cached(j, r, out)]
+    ctx, _ = _ensure(r, out, jobs, done, [], lambda *a: None)
+    run = ctx.run("sweep")
+    assert sorted(run.job.groups) == sorted({g for j in parts for g in j.groups})
+    for j in parts:
+        one = read_run(out / "runs" / f"{j.name}.h5")
+        for phi, g in j.groups:
+            idx = run.idx(phi, g)
+            sel = np.flatnonzero(np.isclose(one.gamma0, g))
+            np.testing.assert_array_equal(run.data["G_loss"][idx], one.G_loss[sel])
