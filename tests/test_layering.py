@@ -104,7 +104,7 @@ def test_no_private_jax_api():
 
 
 APPS = ("jamshear.cli", "jamshear.commands", "jamshear.reproduce", "jamshear.sweep",
-        "jamshear.distributed")
+        "jamshear.distributed", "jamshear.__main__")  # __main__: `python -m jamshear`
 
 
 def test_library_does_not_import_the_apps():
