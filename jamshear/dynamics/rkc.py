@@ -62,7 +62,6 @@ Observables on variable steps (per accepted step from ``t_a`` to ``t_b``; docs/i
 from __future__ import annotations
 
 import functools
-import math
 from typing import NamedTuple
 
 import jax
@@ -73,6 +72,7 @@ from jamshear import accumulate as A
 from jamshear import pairs as P
 from jamshear.dynamics import kernels
 from jamshear.dynamics.overdamped import ListParams, System
+from jamshear.protocol import phase, strain
 
 Array = jnp.ndarray
 
@@ -158,7 +158,8 @@ class Eval(NamedTuple):
 
 class Stepper(NamedTuple):
     init: object
-    advance: object  # (state1, acc1, system1, nsteps) -> (state1, acc1, fault)
+    advance: object  # (state1, acc1, system1, nsteps, measure[, atol]) -> (state1, acc1,
+    #                  fault)
 
 
 def evaluate(s, pairs, sys1: System, gamma) -> Eval:
@@ -212,13 +213,12 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
     tab = jnp.asarray(coefficient_table(s_max))
     period = n_step * dt_eff
     h_max = period / MIN_STEPS_PER_CYCLE
-    w_theta = 2.0 * math.pi / (n_step * dt_eff)  # dθ/dt on the grid (= ω up to rounding)
     cap_num = ((s_max - 1) ** 2 - 1) / 1.54
 
     def init(s0, system: System, step=0):
         s0 = jnp.asarray(s0)
         step = jnp.asarray(step, jnp.int64)
-        gamma = system.gamma0 * jnp.sin(2 * jnp.pi * jnp.mod(step, n_step) / n_step)
+        gamma = strain(step, n_step, system.gamma0)
         pairs = lp.build(s0, system.diameters, system.L, gamma)
         key = jax.random.PRNGKey(0)
         v0 = jax.random.normal(key, s0.shape[-2:], s0.dtype)
@@ -239,15 +239,25 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
 
     init = jax.jit(init)
 
-    def advance(st, acc, sys1: System, nsteps, measure):
-        """One sample (no batch axis): ``st`` fields without B, ``acc`` likewise."""
+    def advance(st, acc, sys1: System, nsteps, measure, atol_=None):
+        """One sample (no batch axis): ``st`` fields without B, ``acc`` likewise.
+        ``atol_`` (a traced scalar) overrides the stepper's ``atol``: one compilation
+        for several tolerances (tests)."""
+        tol = atol if atol_ is None else atol_
         Kh = acc.sum_sin.shape[-1]
-        theta0 = (2 * jnp.pi / n_step) * jnp.mod(st.step, n_step)
+        # time τ since the chunk start as a (fractional) grid position u = u0 + τ/Δt_eff,
+        # so phase and strain are jamshear.protocol's θ(u), γ(u); the chunk end is the
+        # integer u0 + nsteps exactly (γ = 0 exactly at cycle ends, as for Euler)
+        u0 = jnp.mod(st.step, n_step).astype(st.s.dtype)
+        u_end = u0 + nsteps
         T = nsteps * dt_eff
         n = st.s.shape[-2]
 
-        def gamma_at(tau):
-            return sys1.gamma0 * jnp.sin(theta0 + w_theta * tau)
+        def u_at(tau):
+            return u0 + tau / dt_eff
+
+        def gamma_at(u):
+            return strain(u, n_step, sys1.gamma0)
 
         class C(NamedTuple):
             st: RKCState  # s, pairs, h, ρ, v, counters of the sample
@@ -259,7 +269,7 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
             done: Array
             fault: Array
 
-        ev0 = evaluate(st.s, st.pairs, sys1, gamma_at(0.0))
+        ev0 = evaluate(st.s, st.pairs, sys1, gamma_at(u0))
         c0 = C(st._replace(nfev=st.nfev + 1), jnp.zeros((), st.s.dtype), ev0,
                jnp.ones((), st.s.dtype), st.h, acc, jnp.asarray(nsteps <= 0),
                jnp.asarray(False))
@@ -291,6 +301,7 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
             last = h1 >= rem
             h = jnp.where(last, rem, jnp.where(2.0 * h1 >= rem, 0.5 * rem, h1))
             tau_b = jnp.where(last, T, c.tau + h)
+            u_a, u_b = u_at(c.tau), jnp.where(last, u_end, u_at(c.tau + h))
             ns = jnp.minimum(stages_for(h, st.rho), s_max)
             co = tab[:, ns]  # (5, s_max + 1)
             y0, f0 = st.s, c.ev.v
@@ -299,7 +310,7 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
 
             def stage(j, sc):
                 ym1, ym2, prev, tog, bad = sc
-                g = gamma_at(c.tau + co[4, j - 1] * h)
+                g = gamma_at(u_at(c.tau + co[4, j - 1] * h))
                 e = evaluate(ym1, st.pairs, sys1, g)
                 if stage_contacts:
                     tog = tog + (e.contact != prev).astype(jnp.int32)
@@ -311,11 +322,11 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
 
             ys, _, prev, tog, bad = jax.lax.fori_loop(
                 2, ns + 1, stage, (y1, y0, c.ev.contact, tog0, jnp.asarray(False)))
-            eb = evaluate(ys, st.pairs, sys1, gamma_at(tau_b))
+            eb = evaluate(ys, st.pairs, sys1, gamma_at(u_b))
             tog = tog + (eb.contact != prev).astype(jnp.int32)
             bad = bad | P.needs_rebuild(st.pairs, ys, sys1.L, eb.gamma, lp.r_cut, lp.skin)
             evec = sys1.L * (12.0 * (y0 - ys) + 6.0 * h * (f0 + eb.v)) / 15.0
-            err = jnp.sqrt(jnp.mean(evec * evec)) / atol  # ≤ 1: accept
+            err = jnp.sqrt(jnp.mean(evec * evec)) / tol  # ≤ 1: accept
             ok_num = jnp.isfinite(err)
             accept = (err <= 1.0) & ~bad & ok_num
             # elementary controller, limited by the predictive (Gustafsson) one after an
@@ -332,7 +343,7 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
 
             def on_accept(c):
                 a = c.acc
-                tha, thb = theta0 + w_theta * c.tau, theta0 + w_theta * tau_b
+                tha, thb = phase(u_a, n_step), phase(u_b, n_step)
                 wa = wb = 0.5 * h / dt_eff
                 sa, ca = A.harmonic_weights(tha, Kh)
                 sb, cb = A.harmonic_weights(thb, Kh)
