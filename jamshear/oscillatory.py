@@ -59,19 +59,22 @@ class RunConfig(NamedTuple):
     dynamics: str = "overdamped"
     mass: float = 1.0  # particle mass m (underdamped only) [ζ τ0]
     eta: float | None = None  # normal dashpot η (underdamped only; None: sqrt(m k))
-    integrator: str = "euler"  # overdamped time stepper: "euler" | "rkc" (INTEGRATORS)
+    integrator: str = "rkc"  # overdamped time stepper: "rkc" | "euler" (INTEGRATORS)
     atol: float = DEFAULT_ATOL  # rkc: absolute tolerance on positions [d0]
 
 
 def make_config(gamma0, omega, *, samples: int, dt=0.05, cycles=20, K=5, record_cycles=None,
                 record_phases=None, m_max=4, d_c=1e-4, skin=0.3, chunk_steps=0, k=1.0,
-                zeta=1.0, dynamics="overdamped", mass=1.0, eta=None, integrator="euler",
+                zeta=1.0, dynamics="overdamped", mass=1.0, eta=None, integrator=None,
                 atol=DEFAULT_ATOL) -> RunConfig:
     """Validate run parameters; ``gamma0`` is a scalar or one value per sample.
 
-    ``integrator="rkc"`` (overdamped only) integrates with adaptive RKC2 to the absolute
-    position tolerance ``atol`` [d0]; ``dt`` then sets only the phase grid of chunk ends
-    and recorded phases (and the first trial step), not the accuracy."""
+    ``integrator="rkc"`` (the default of the overdamped dynamics) integrates with adaptive
+    RKC2 to the absolute position tolerance ``atol`` [d0]; ``dt`` then sets only the phase
+    grid of chunk ends and recorded phases (and the first trial step), not the accuracy.
+    ``integrator="euler"`` is the paper's fixed-step scheme (error O(Δt)); the underdamped
+    dynamics has its own fixed-step scheme (``integrator=None`` resolves to ``"euler"``
+    there). docs/integrators.md has the measurements behind the default."""
     g = np.asarray(gamma0, np.float64)
     if g.ndim > 1 or (g.ndim == 1 and g.size not in (1, samples)):
         raise ParameterError(f"gamma0 has {g.size} values for samples={samples}: give one "
@@ -105,7 +108,10 @@ def make_config(gamma0, omega, *, samples: int, dt=0.05, cycles=20, K=5, record_
 
 
 def _check_integrator(integrator, atol, dynamics):
-    """``integrator`` in INTEGRATORS (rkc: overdamped only), ``0 < atol < 1e-3`` d0."""
+    """``integrator`` in INTEGRATORS (rkc: overdamped only; None: rkc for overdamped, the
+    fixed-step scheme otherwise), ``0 < atol < 1e-3`` d0."""
+    if integrator is None:
+        integrator = "rkc" if dynamics == "overdamped" else "euler"
     if integrator not in INTEGRATORS:
         raise ParameterError(f"integrator={integrator!r} is not one of {list(INTEGRATORS)}")
     if integrator == "rkc" and dynamics != "overdamped":

@@ -23,7 +23,7 @@ TOML keys (all under ``[sweep]``; unknown keys are errors)::
     record_phases = 256     # optional
     skin = 0.3              # optional
     dynamics = "overdamped" # optional
-    integrator = "euler"    # optional: "euler" | "rkc" (adaptive, docs/integrators.md)
+    integrator = "rkc"      # optional: "rkc" (adaptive, default) | "euler" (docs/integrators.md)
     atol = 1e-8             # optional: rkc tolerance on positions [d0]
     batch_size = 64         # optional: most samples per batch
     checkpoint_interval = 300.0  # optional [s]
@@ -65,7 +65,7 @@ class SweepConfig(NamedTuple):
     record_phases: int | None = None
     skin: float = 0.3
     dynamics: str = "overdamped"
-    integrator: str = "euler"
+    integrator: str | None = None  # None: rkc (overdamped), the fixed-step scheme otherwise
     atol: float = 1e-8
     batch_size: int = 64
     checkpoint_interval: float = 300.0

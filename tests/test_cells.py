@@ -233,7 +233,9 @@ def test_run_identical_with_dense_and_cell_lists(reference_packing, monkeypatch)
     ref = reference_packing
     pk = Packings(ref["positions"][None], ref["diameters"][None], np.array([ref["L"]]),
                   np.array([0.87]))
-    cfg = R.make_config(0.4, 1.0, samples=1, cycles=1, record_cycles=1)
+    # Euler: 126 steps a cycle at ω = 1 (RKC takes ≥ 2000), and the list builds are
+    # what is compared
+    cfg = R.make_config(0.4, 1.0, samples=1, cycles=1, record_cycles=1, integrator="euler")
     out = {}
     for threshold in (10**9, 0):  # dense everywhere, then cells everywhere
         monkeypatch.setattr(P, "DENSE_MAX_N", threshold)

@@ -16,8 +16,10 @@ import pytest
 from jamshear import cli
 from jamshear.checks import ParameterError
 
+# Euler: the command line is tested here, and at ω = 0.5 Euler is the cheaper integrator
+# (RKC's default path: tests/test_rkc.py)
 RUN = ["--omega", "0.5", "--cycles", "2", "--record-phases", "8", "--chunk-steps", "40",
-       "--quiet"]
+       "--integrator", "euler", "--quiet"]
 
 
 def _cli(argv, capsys):

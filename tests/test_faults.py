@@ -26,8 +26,9 @@ from jamshear import oscillatory as R
 from jamshear.io import (load_checkpoint, packing_hash, read_packings, stale_temporaries,
                          write_h5, write_packings)
 
+# Euler: faults, checkpoints and signals of the engine; at ω = 0.5 Euler is the cheaper
 ARGS = ["--gamma0", "0.05", "--omega", "0.5", "--cycles", "3", "--chunk-steps", "20",
-        "--checkpoint-interval", "0", "--record-phases", "8", "--quiet"]
+        "--checkpoint-interval", "0", "--record-phases", "8", "--quiet", "--integrator", "euler"]
 
 
 def _cli(argv, capsys):

@@ -55,7 +55,8 @@ def test_run_matches_engine(setup):
     L = setup["L"]
     pk = Packings(ref["positions"][None], ref["diameters"][None], np.array([L]),
                   np.array([np.sum(np.pi * ref["diameters"] ** 2 / 4) / L**2]))
-    res = run(pk, make_config(GAMMA0, OMEGA, samples=1, dt=DT, cycles=CYCLES), progress=False)
+    res = run(pk, make_config(GAMMA0, OMEGA, samples=1, dt=DT, cycles=CYCLES,
+                              integrator="euler"), progress=False)  # grad's scheme
     g = G.storage_modulus(setup["s0"], setup["dia"], L, GAMMA0, OMEGA, 1.0, CYCLES, DT,
                           setup["pl"])
     np.testing.assert_allclose(g, res.data["G_storage"][0], rtol=1e-9)

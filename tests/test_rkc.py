@@ -68,8 +68,12 @@ def test_atol_and_integrator_refused_with_a_clear_message():
         R.make_config(0.01, 1e-2, samples=1, integrator="rk4")
     with pytest.raises(ParameterError, match="needs dynamics='overdamped'"):
         R.make_config(0.01, 1e-2, samples=1, integrator="rkc", dynamics="underdamped")
+    # the default: RKC at atol 1e-8 for the overdamped model (docs/integrators.md,
+    # "Default"), the fixed-step scheme for the underdamped one
     cfg = R.make_config(0.01, 1e-2, samples=1)
-    assert cfg.integrator == "euler" and cfg.atol == R.DEFAULT_ATOL
+    assert cfg.integrator == "rkc" and cfg.atol == R.DEFAULT_ATOL == 1e-8
+    assert R.make_config(0.01, 1e-2, samples=1, integrator="euler").integrator == "euler"
+    assert R.make_config(0.01, 1e-2, samples=1, dynamics="underdamped").integrator == "euler"
 
 
 def test_stiffness_bound_against_the_reference_spectrum(reference_packing):
@@ -146,6 +150,27 @@ def test_rkc_matches_the_euler_limit_at_high_frequency(reference_packing, small)
     n_e = e2["N_cc"].astype(float)
     assert n_e[1] > 10
     np.testing.assert_allclose(d["N_cc"], n_e, rtol=0.1, atol=2)
+
+
+def test_command_line_default_is_rkc_and_recorded(reference_packing, small, tmp_path):
+    """`jamshear run` without --integrator integrates with RKC at atol 1e-8 and says so
+    in the run file; its numbers are those of `integrator="rkc"` through the API."""
+    import h5py
+
+    from jamshear import cli
+    from jamshear.io import write_packings
+
+    pk, _, one = small
+    write_packings(tmp_path / "p.h5", pk.select([1]), {}, {"N": 256})
+    out = tmp_path / "r.h5"
+    assert cli.main(["run", str(tmp_path / "p.h5"), "--gamma0", "2e-2", "--omega", "0.2",
+                     "--cycles", "2", "--record-phases", "32", "--chunk-steps", "100",
+                     "--record-cycles", "0", "--quiet", "--out", str(out)]) == 0
+    with h5py.File(out) as f:
+        assert f.attrs["integrator"] == "rkc" and f.attrs["atol"] == 1e-8
+        assert "rkc2" in f.attrs["scheme"]
+        for key in ("G_storage_n", "G_loss_n", "integrator/force_evaluations"):
+            np.testing.assert_array_equal(f[key][()], one[1].data[key], err_msg=key)
 
 
 def test_resume_is_bit_identical(reference_packing, small, tmp_path, monkeypatch):
@@ -254,6 +279,52 @@ def test_too_small_rho_is_caught_by_the_guard(reference_packing):
     ok = out["honest"][0]
     d_guard = np.max(np.abs(out["guarded"][0] - ok)) * L
     assert d_guard < 1e-5 and not out["guarded"][2], out
+
+
+@pytest.mark.slow
+def test_errors_fall_with_atol_at_the_stated_order(reference_packing):
+    """Global error of the positions at a fixed time against atol: reference packing,
+    γ0 = 0.01, ω = 1e-4, from rest to t = T/32 (1963 τ0), against the same run at atol
+    1e-12. Where atol sets the step (atol ≤ 1e-8 here: the mean accepted step stays
+    below half the cap h_max = T/2000 = 31 τ0, checked) the error falls as atol^p with
+    p = 2/3 (h ∝ atol^{1/3} from the third-order local error estimate, global error
+    ∝ h²; docs/integrators.md). Measured: 3.6e-8, 8.2e-9, 1.5e-9 d0 at atol 1e-8, 1e-9,
+    1e-10 (slopes 0.64, 0.73). At looser atol the cap binds and the error stops falling
+    (~8e-8 at atol 1e-6 and 1e-7), which is why the range stops at 1e-8."""
+    import jax
+    import jax.numpy as jnp
+
+    from jamshear import accumulate as A
+    from jamshear.dynamics.overdamped import ListParams, System
+
+    ref = reference_packing
+    L = ref["L"]
+    s0 = jnp.asarray(ref["positions"] / L)[None]
+    sysm = System(jnp.array([L]), jnp.asarray(ref["diameters"])[None], jnp.array([0.01]),
+                  jnp.ones(1), jnp.ones(1))
+    lp = ListParams(1.0, 0.3, 1024)
+    omega = 1e-4
+    n_step = R.oscillation(omega, 0.05, 1).steps_per_cycle
+    dt = 2 * math.pi / (omega * n_step)
+    span = n_step // 32
+    st = rkc.rkc(n_step, dt, lp, 1e-8)
+    state = st.init(s0, sysm)
+    acc = A.init(1, s0.shape[1], lp.capacity, 5)
+    one = jax.tree.map(lambda a: a[0] if jnp.ndim(a) else a, (state, acc, sysm))
+    f = jax.jit(lambda s, a, y, tol: st.advance(s, a, y, span, False, tol))
+    tols = (1e-8, 1e-9, 1e-10)
+    out = {tol: f(*one, jnp.asarray(tol)) for tol in (*tols, 1e-12)}
+    s_ref = np.asarray(out[1e-12][0].s)
+    h_max = 2 * math.pi / omega / rkc.MIN_STEPS_PER_CYCLE
+    err = []
+    for tol in tols:
+        o, _, fault = out[tol]
+        assert not bool(fault)
+        assert span * dt / int(o.accepted) < 0.5 * h_max, (tol, int(o.accepted))
+        err.append(np.sqrt(np.mean((np.asarray(o.s) - s_ref) ** 2)) * L)
+    slopes = np.diff(np.log(err)) / np.diff(np.log(tols))
+    assert np.all((0.5 < slopes) & (slopes < 0.85)), (slopes, err)  # 2/3 stated
+    assert err[0] < 1e-7  # and the default atol's error is of the size of atol
 
 
 @pytest.mark.slow

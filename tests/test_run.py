@@ -24,7 +24,7 @@ def _ref_packings(ref, copies=1):
 @pytest.fixture(scope="module")
 def ref_run_5_cycles(reference_packing):
     pk = _ref_packings(reference_packing)
-    cfg = R.make_config(0.01, 1e-2, samples=1, cycles=5)
+    cfg = R.make_config(0.01, 1e-2, samples=1, cycles=5, integrator="euler")  # refs: Euler
     return R.run(pk, cfg, progress=False)
 
 
@@ -112,8 +112,8 @@ def test_dynamics_matches_linear_response_from_rest(reference_packing):
     1.6e-4 in G'' (the paper's Euler scheme is 2.6e-4 off); the issue allows 1e-3."""
     lr = reference_packing["ref"]["linear_response_cycle3_from_rest"]
     pk = _ref_packings(reference_packing)
-    res = R.run(pk, R.make_config(1e-6, 1e-2, samples=1, cycles=3, record_cycles=0),
-                progress=False)
+    res = R.run(pk, R.make_config(1e-6, 1e-2, samples=1, cycles=3, record_cycles=0,
+                                  integrator="euler"), progress=False)
     d = res.data
     assert d["G_storage"][0] == pytest.approx(lr["G_storage"][0], rel=1e-4)
     assert d["G_loss"][0] == pytest.approx(lr["G_loss"][0], rel=1e-3)
@@ -121,9 +121,10 @@ def test_dynamics_matches_linear_response_from_rest(reference_packing):
 
 @pytest.fixture(scope="module")
 def small_runs(reference_packing):
-    """Two samples with different γ0 in one batch, and each alone (ω = 0.2)."""
+    """Two samples with different γ0 in one batch, and each alone (ω = 0.2; the Euler
+    engine: RKC's batches are tests/test_rkc.py's)."""
     pk = _ref_packings(reference_packing, 2)
-    kw = dict(cycles=2, record_phases=32, chunk_steps=100)
+    kw = dict(cycles=2, record_phases=32, chunk_steps=100, integrator="euler")
     both = R.run(pk, R.make_config([2e-3, 2e-2], 0.2, samples=2, **kw), progress=False)
     one = [R.run(pk.select([b]), R.make_config(g, 0.2, samples=1, **kw), progress=False)
            for b, g in enumerate([2e-3, 2e-2])]
@@ -144,7 +145,8 @@ def test_accumulators_equal_posthoc_integrals(reference_packing):
     fact: the streamed harmonics and Fourier coefficients must agree to round-off."""
     pk = _ref_packings(reference_packing)
     cfg = R.make_config(0.02, 0.5, samples=1, cycles=2, record_cycles=1,
-                        record_phases=R.oscillation(0.5, 0.05, 2).steps_per_cycle)
+                        record_phases=R.oscillation(0.5, 0.05, 2).steps_per_cycle,
+                        integrator="euler")  # every Euler step recorded
     d = R.run(pk, cfg, progress=False).data
     n = d["trajectory/sigma"].shape[1]
     assert n == R.oscillation(0.5, 0.05, 2).steps_per_cycle
@@ -161,7 +163,8 @@ def test_accumulators_equal_posthoc_integrals(reference_packing):
 
 def test_absorbing_small_and_plastic_large_amplitude(reference_packing):
     pk = _ref_packings(reference_packing, 2)
-    d = R.run(pk, R.make_config([1e-3, 0.3], 0.1, samples=2, cycles=4, record_cycles=0),
+    d = R.run(pk, R.make_config([1e-3, 0.3], 0.1, samples=2, cycles=4, record_cycles=0,
+                                integrator="euler"),  # at ω = 0.1 Euler is the cheaper
               progress=False).data
     assert bool(d["absorbing"][0]) and d["dr"][0, -1] < 1e-4
     assert not bool(d["absorbing"][1]) and d["dr"][1, -1] > 1e-3
@@ -170,7 +173,7 @@ def test_absorbing_small_and_plastic_large_amplitude(reference_packing):
 def test_overflow_reallocates_instead_of_dropping(reference_packing, small_runs):
     """Starting with a far too small capacity gives the same physics as the default."""
     pk = _ref_packings(reference_packing, 2).select([0])
-    kw = dict(cycles=2, record_phases=32, chunk_steps=100)
+    kw = dict(cycles=2, record_phases=32, chunk_steps=100, integrator="euler")
     tiny = R.run(pk, R.make_config(2e-3, 0.2, samples=1, **kw), progress=False, capacity=256)
     ref = small_runs[1][0]
     assert tiny.attrs["pair_capacity"] > 256
@@ -183,8 +186,8 @@ def test_energy_balance_closes_at_order_dt(reference_packing):
     pk = _ref_packings(reference_packing)
     errs = []
     for dt in (0.05, 0.025):
-        d = R.run(pk, R.make_config(0.01, 0.2, samples=1, dt=dt, cycles=2, record_cycles=0),
-                  progress=False).data
+        d = R.run(pk, R.make_config(0.01, 0.2, samples=1, dt=dt, cycles=2, record_cycles=0,
+                                    integrator="euler"), progress=False).data
         W, D = d["energy/work"][0, -1], d["energy/dissipated"][0, -1]
         dU = np.diff(d["energy/potential"][0])[-1]
         errs.append(abs(W - D - dU) / D)
@@ -199,7 +202,7 @@ def test_blow_up_is_reported(reference_packing):
     bound |F|, so a too-large Δt alone scrambles but cannot overflow the state.)"""
     pk = _ref_packings(reference_packing)
     pk.positions[0, 1] = pk.positions[0, 0]
-    cfg = R.make_config(0.01, 0.2, samples=1, cycles=2, record_cycles=0)
+    cfg = R.make_config(0.01, 0.2, samples=1, cycles=2, record_cycles=0, integrator="euler")
     with pytest.raises(R.RunFault, match="non-finite"):
         R.run(pk, cfg, progress=False, check_dt=False)
 
@@ -222,7 +225,8 @@ def test_bad_parameters(kwargs, name):
 def test_dt_beyond_stability_limit_refused(reference_packing):
     pk = _ref_packings(reference_packing)
     with pytest.raises(ParameterError, match=r"dt=0\.4 .*stability"):
-        R.run(pk, R.make_config(0.01, 1e-2, samples=1, dt=0.4, cycles=1), progress=False)
+        R.run(pk, R.make_config(0.01, 1e-2, samples=1, dt=0.4, cycles=1, integrator="euler"),
+              progress=False)  # the Δt check is Euler's
 
 
 def test_max_eigenvalue_against_the_dense_hessian(reference_packing):

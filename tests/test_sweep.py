@@ -24,6 +24,7 @@ samples = 2
 cycles = 2
 batch_size = 3
 record_phases = 16
+integrator = "euler"  # the sweep machinery is tested; at ω = 0.5 Euler is the cheaper
 """
 
 
@@ -100,6 +101,7 @@ def test_run_on_two_host_devices_equals_one_device(tmp_path, one_process):
         from jamshear.cli import main
         sys.exit(main(sys.argv[2:] + ["run", {str(pk)!r}, "--gamma0", "0.02", "--omega", "0.5",
                        "--cycles", "2", "--record-phases", "16", "--quiet",
+                       "--integrator", "euler",
                        "--out", sys.argv[1]]))
     """)
     outs = {}
@@ -134,7 +136,7 @@ def test_sharded_chunk_compiles_once():
         lp = ListParams(1.0, 0.3, 512)
         system = System(jnp.asarray(L), jnp.asarray(d), jnp.full(b, 0.01), jnp.ones(b),
                         jnp.ones(b))
-        cfg = R.make_config(0.01, 0.5, samples=b, cycles=2, dt=0.01)
+        cfg = R.make_config(0.01, 0.5, samples=b, cycles=2, dt=0.01, integrator="euler")
         state = overdamped(40, 0.01, lp).init(s, system)
         acc = A.init(b, n, 512, cfg.K)
         chunk = R._make_chunk(40, 0.01, lp, cfg, False, R.batch_mesh())

@@ -320,7 +320,7 @@ def reference_packings(reference_packing):
 
 def _moduli(pk, dynamics, omega, cycles, gamma0=1e-6):
     cfg = R.make_config(gamma0, omega, samples=1, cycles=cycles, dynamics=dynamics,
-                        record_cycles=0, K=3)
+                        record_cycles=0, K=3, integrator="euler")  # overdamped: the paper's
     d = R.run(pk, cfg, progress=False).data
     a = np.mean(np.linalg.norm(d["fourier/a"][0], axis=-1), axis=-1)  # a⁽ⁿ⁾, n = 1..K
     b = np.mean(np.linalg.norm(d["fourier/b"][0], axis=-1), axis=-1)

@@ -54,7 +54,8 @@ def _check(rc, err, needles, out_dir):
     assert [p.name for p in out_dir.iterdir()] == [], "something was left at --out"
 
 
-RUN = ["--gamma0", "0.05", "--omega", "0.5", "--cycles", "2"]
+# Euler: the Δt stability check below is Euler's (RKC's dt is only its phase grid)
+RUN = ["--gamma0", "0.05", "--omega", "0.5", "--cycles", "2", "--integrator", "euler"]
 
 RUN_CASES = [
     # gamma0: [0, 0.5] (tilted box = Lees–Edwards only while |γ| ≤ 1/2)
@@ -72,6 +73,9 @@ RUN_CASES = [
     (["--dt", "0"], ["dt=0", "(0, inf)"]),
     (["--dt", "-0.05"], ["dt=-0.05", "(0, inf)"]),
     (["--dt", "1.5", "--omega", "0.2"], ["dt=1.5", "stability limit", "(0, "]),
+    # atol (rkc's tolerance on positions): (0, 1e-3) d0
+    (["--atol", "0"], ["atol=0", "(0, 0.001)"]),
+    (["--atol", "1e-3"], ["atol=0.001", "(0, 0.001)"]),
     # cycles: integer in [1, inf)
     (["--cycles", "0"], ["cycles=0", "[1, inf)"]),
     (["--cycles", "-3"], ["cycles=-3", "[1, inf)"]),

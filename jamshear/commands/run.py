@@ -9,7 +9,8 @@ def register(sub) -> argparse.ArgumentParser:
     p = sub.add_parser(
         "run", help="run oscillatory shear on packings and write a run file",
         description="Drive every selected packing through CYCLES cycles of "
-        "γ = γ0 sin ωt (overdamped Euler, docs/model.md §2/§4, or --dynamics underdamped), measuring G'_n, G''_n per cycle, "
+        "γ = γ0 sin ωt (overdamped: adaptive RKC2, or --integrator euler, docs/model.md "
+        "§2/§4; or --dynamics underdamped), measuring G'_n, G''_n per cycle, "
         "the last cycle's Fourier coefficients, stroboscopic states and contact changes.",
     )
     p.add_argument("packings", help="packing file from `jamshear prepare`")
@@ -25,7 +26,8 @@ def register(sub) -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true",
                    help="replace an existing --out (and --dump files); refused otherwise")
     p.add_argument("--dt", type=float, default=0.05,
-                   help="requested time step [τ0] (default 0.05; below the Euler limit)")
+                   help="requested time step [τ0] (default 0.05; below the Euler limit): "
+                   "the Euler step, or (rkc) the phase grid of chunk ends")
     p.add_argument("--K", type=int, default=5, help="stress/trajectory harmonics 1..K (default 5)")
     p.add_argument("--samples", default=None, help="sample indices, e.g. '0,2,4-7' (default all)")
     p.add_argument("--record-phases", type=int, default=None,
@@ -42,12 +44,12 @@ def register(sub) -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true",
                    help="continue from the checkpoint (same packings and parameters)")
     p.add_argument("--dynamics", choices=("overdamped", "underdamped"), default="overdamped",
-                   help="equations of motion: overdamped Euler (docs/model.md §2, default) or "
+                   help="equations of motion: overdamped (docs/model.md §2, default) or "
                    "underdamped SLLOD + normal dashpot, leapfrog (docs/model.md §9)")
-    p.add_argument("--integrator", choices=("euler", "rkc"), default="euler",
-                   help="overdamped time stepper: the paper's fixed-step Euler scheme "
-                   "(default) or adaptive RKC2 to --atol (docs/integrators.md; dt then "
-                   "sets only the phase grid of chunk ends and recorded phases)")
+    p.add_argument("--integrator", choices=("rkc", "euler"), default=None,
+                   help="overdamped time stepper: adaptive RKC2 to --atol (default; dt then "
+                   "sets only the phase grid of chunk ends and recorded phases) or the "
+                   "paper's fixed-step Euler scheme, error O(dt) (docs/integrators.md)")
     p.add_argument("--atol", type=float, default=1e-8,
                    help="rkc: absolute tolerance on positions, 0 < atol < 1e-3 [d0] "
                    "(default 1e-8)")
