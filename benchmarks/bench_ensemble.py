@@ -1,12 +1,12 @@
 """Particle-steps per second of batched N = 1000 ensembles on whatever devices are present,
 and the projected wall time of the paper-scale Fig. 2 sweep.
 
-Runs the production chunk of ``jamshear.oscillatory`` (overdamped step + stress harmonics, the
+Runs the production chunk of ``jamshear.engine`` (overdamped step + stress harmonics, the
 work of every cycle but the last) on B packings at φ = 0.87 (random positions relaxed with FIRE
 to max|F| ≤ 1e-6: unrelaxed overlaps would move particles so fast that the pair list is
 rebuilt every few steps, which no production run does), sharded over all local devices
 exactly as ``jamshear run`` does. Compile time is reported apart. ``--order`` times the
-chunk's two loop orders (``_make_chunk(order=...)``: ``steps`` = the whole batch one
+chunk's two loop orders (``jamshear.engine.make_chunk(order=...)``: ``steps`` = the whole batch one
 step at a time, ``samples`` = each sample through the whole chunk in turn, the CPU
 default) in the same process.
 
@@ -30,6 +30,7 @@ import numpy as np  # noqa: E402
 
 from jamshear import accumulate as A  # noqa: E402
 from jamshear import pairs as P  # noqa: E402
+from jamshear import engine as EN  # noqa: E402
 from jamshear import oscillatory as R  # noqa: E402
 from jamshear.dynamics.overdamped import ListParams, System, overdamped  # noqa: E402
 from jamshear.packing import bidisperse_diameters, box_side, relax  # noqa: E402
@@ -67,14 +68,14 @@ def measure(n: int, batch: int, steps: int, mesh, order=None, run_file=None):
         gamma0 = np.full(batch, 0.01)
     n_step = math.ceil(2 * math.pi / (1e-2 * 0.05))
     dt_eff = 2 * math.pi / (1e-2 * n_step)
-    cap = P.suggest_capacity(P.count_candidates(s, L, 0.0, 1.3, diam, 0.3), **R.LIST_HEADROOM)
+    cap = P.suggest_capacity(P.count_candidates(s, L, 0.0, 1.3, diam, 0.3), **EN.LIST_HEADROOM)
     lp = ListParams(1.0, 0.3, cap)
     system = System(jnp.asarray(L), jnp.asarray(diam), jnp.asarray(gamma0),
                     jnp.ones(batch), jnp.ones(batch))
     cfg = R.make_config(0.01, 1e-2, samples=batch, cycles=20)
     state = overdamped(n_step, dt_eff, lp).init(jnp.asarray(s), system)
     acc = A.init(batch, n, cap, cfg.K)
-    chunk = R._make_chunk(n_step, dt_eff, lp, cfg, False, mesh, order)
+    chunk = EN.make_chunk(n_step, dt_eff, lp, cfg, False, mesh, order)
     t0 = time.perf_counter()
     out = chunk(state, acc, system, 2)
     jax.block_until_ready(out)
@@ -105,7 +106,7 @@ def main():
 
         with h5py.File(args.from_run) as f:
             args.n = f["diameters"].shape[1]
-    mesh = R.batch_mesh()
+    mesh = EN.batch_mesh()
     devs = jax.local_devices()
     rows = []
     for b in args.batches:

@@ -22,32 +22,23 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import optax  # noqa: E402
-from jax_md import minimize as jmd_minimize  # noqa: E402
 from jax_md import space as jmd_space  # noqa: E402
 
 from jamshear import energy as E  # noqa: E402
 from jamshear import packing  # noqa: E402
 from jamshear import pairs as P  # noqa: E402
+from jamshear.minimize import fire_minimize  # noqa: E402
 
 FTOL = 1e-12
 SKIN = 0.3
 
 
 def fire_relax(r, L, pl, max_steps):
-    """jax-md FIRE with the settings of jamshear.packing._fire_segment."""
+    """jamshear's FIRE set-up (jamshear.minimize.fire_minimize, as jamshear.packing uses it)."""
     _, shift = jmd_space.periodic(L, wrapped=False)
-    init, apply = jmd_minimize.fire_descent(
-        lambda x, **_: E.forces(x / L, pl, L, 0.0), shift, dt_start=0.05, dt_max=0.4)
-
-    def fmax(st):
-        return jnp.max(jnp.abs(st.force))
-
-    def cond(c):
-        return (fmax(c[0]) > FTOL) & (c[1] < max_steps)
-
-    st, n = jax.lax.while_loop(cond, lambda c: (apply(c[0]), c[1] + 1),
-                               (init(r), jnp.zeros((), jnp.int32)))
-    return st.position, fmax(st), n, n  # one force evaluation per step
+    st, n = fire_minimize(lambda x, **_: E.forces(x / L, pl, L, 0.0), shift, r, FTOL,
+                          max_steps)
+    return st.position, jnp.max(jnp.abs(st.force)), n, n  # one force evaluation per step
 
 
 def lbfgs_relax(r, L, pl, max_steps):

@@ -24,7 +24,7 @@ Packings: random positions at φ = 0.87, relaxed with ``jamshear.packing.relax``
 max|F| ≤ 1e-3 (seconds; the step cost does not depend on how well they are relaxed),
 one per N, copied B times with a random periodic translation each. Strain
 γ0 = 0.01 at ω = 1e-2, Δt = 0.05, skin 0.3: no rebuild happens in the timed steps. The
-list capacity is the time loop's (``jamshear.oscillatory.LIST_HEADROOM``: 1.05 × the count, in
+list capacity is the time loop's (``jamshear.engine.LIST_HEADROOM``: 1.05 × the count, in
 multiples of 64; ``--capacity-factor 1.3`` gives the earlier head-room).
 
 One device is pinned to one XLA thread (``--xla_cpu_multi_thread_eigen=false
@@ -62,7 +62,7 @@ jax.config.update("jax_enable_x64", True)
 from jamshear import energy as E  # noqa: E402
 from jamshear import packing as PK  # noqa: E402
 from jamshear import pairs as P  # noqa: E402
-from jamshear import oscillatory as R_RUN  # noqa: E402
+from jamshear import engine as EN  # noqa: E402
 from jamshear.dynamics import kernels  # noqa: E402
 from jamshear.dynamics import overdamped as OD  # noqa: E402
 
@@ -70,8 +70,8 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import reference_step as R  # noqa: E402
 
 PHI, GAMMA0, OMEGA, DT, SKIN = 0.87, 0.01, 1e-2, 0.05, 0.3
-# list head-room of the time loop (jamshear.oscillatory.LIST_HEADROOM; ``--capacity-factor``)
-CAPACITY = dict(R_RUN.LIST_HEADROOM)
+# list head-room of the time loop (jamshear.engine.LIST_HEADROOM; ``--capacity-factor``)
+CAPACITY = dict(EN.LIST_HEADROOM)
 N_STEP = int(np.ceil(2 * np.pi / (OMEGA * DT)))
 DT_EFF = 2 * np.pi / (OMEGA * N_STEP)
 
@@ -250,7 +250,7 @@ def main(argv=None):
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--skin", type=float, default=SKIN, help="pair-list skin [d0]")
     ap.add_argument("--capacity-factor", type=float, default=None,
-                    help="list capacity = factor x count (default: jamshear.oscillatory's, 1.05)")
+                    help="list capacity = factor x count (default: jamshear.engine's, 1.05)")
     ap.add_argument("--json", default=None, help="write all rows to this file")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)

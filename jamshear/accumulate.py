@@ -14,13 +14,24 @@ the per-pair count of contact changes (for N_cc).
 Variable steps (the adaptive integrator, :mod:`jamshear.dynamics.rkc`): the same sums
 by the trapezoid rule, each step end added with the weight ``h / (2 Δt_eff)``
 (``*_weighted`` below); the Euler path above is unchanged.
+
+Named accumulators (:class:`Accumulator`, ``(init, update, finalize)`` per sample):
+:data:`STRESS` (σ harmonics and energy flow → G'_k, G''_k of a cycle), :data:`POSITIONS`
+(Fourier sums → R, a⁽ⁿ⁾, b⁽ⁿ⁾), :data:`CONTACTS` (toggles → N_cc) and
+:data:`PAIR_STRESS` (→ per-pair G'_p, G''_p). Their fields together make one
+:class:`Accumulators` pytree (what the engine carries and checkpoints); the update
+functions take one sample or any leading batch axes.
 """
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Callable, NamedTuple
 
+import jax
 import jax.numpy as jnp
+
+from jamshear.analysis import fourier as F
+from jamshear.analysis import moduli as M
 
 Array = jnp.ndarray
 
@@ -39,15 +50,18 @@ class Accumulators(NamedTuple):
     pair_cos: Array  # (B, P) Σ σ_p cos θ [k]
 
 
+def init_one(n: int, capacity: int, K: int, dtype=jnp.float64) -> Accumulators:
+    """Zeroed sums of one sample (no batch axis): each named accumulator's ``init``."""
+    fields = {}
+    for a in ACCUMULATORS:
+        fields.update(zip(a.fields, a.init(n, capacity, K, dtype)))
+    return Accumulators(**fields)
+
+
 def init(batch: int, n: int, capacity: int, K: int, dtype=jnp.float64) -> Accumulators:
-    z = jnp.zeros
-    return Accumulators(
-        z((batch, K), dtype), z((batch, K), dtype), z((batch, 3), dtype),
-        z((batch, n, 2), dtype),
-        z((batch, n, 2), dtype), z((batch, K, n, 2), dtype), z((batch, K, n, 2), dtype),
-        z((batch, capacity), bool), z((batch, capacity), jnp.int32),
-        z((batch, capacity), dtype), z((batch, capacity), dtype),
-    )
+    """Zeroed sums of a batch: :func:`init_one` with a leading axis ``batch``."""
+    return jax.tree.map(lambda x: jnp.zeros((batch,) + x.shape, x.dtype),
+                        init_one(n, capacity, K, dtype))
 
 
 def harmonic_weights(theta, K: int):
@@ -59,25 +73,39 @@ def harmonic_weights(theta, K: int):
 
 
 def update_stress(acc: Accumulators, sigma, sin_k, cos_k, diag) -> Accumulators:
-    """Add one phase of ``σ (B,)`` to the harmonic sums and the step's energy flow."""
+    """Add one phase of ``σ (...)`` to the harmonic sums and the step's energy flow
+    ``diag (..., 3)`` (one sample: no leading axes; a batch: ``(B,)``)."""
     return acc._replace(
-        sum_sin=acc.sum_sin + sigma[:, None] * sin_k,
-        sum_cos=acc.sum_cos + sigma[:, None] * cos_k,
+        sum_sin=acc.sum_sin + sigma[..., None] * sin_k,
+        sum_cos=acc.sum_cos + sigma[..., None] * cos_k,
         sum_diag=acc.sum_diag + diag,
     )
 
 
-def update_trajectory(acc: Accumulators, r_tilde, sin_k, cos_k, contact) -> Accumulators:
-    """Add one phase of the non-affine positions ``r̃ (B, N, 2)`` and the contact
-    state ``(B, P)`` to the measured-cycle sums."""
+def update_positions(acc: Accumulators, r_tilde, sin_k, cos_k) -> Accumulators:
+    """Add one phase of the non-affine positions ``r̃ (..., N, 2)`` to the measured-cycle
+    Fourier sums (relative to ``r_start``)."""
     d = r_tilde - acc.r_start
+    dk = jnp.expand_dims(d, -3)
     return acc._replace(
         sum_r=acc.sum_r + d,
-        sum_r_sin=acc.sum_r_sin + sin_k[None, :, None, None] * d[:, None],
-        sum_r_cos=acc.sum_r_cos + cos_k[None, :, None, None] * d[:, None],
+        sum_r_sin=acc.sum_r_sin + sin_k[:, None, None] * dk,
+        sum_r_cos=acc.sum_r_cos + cos_k[:, None, None] * dk,
+    )
+
+
+def update_contacts(acc: Accumulators, contact) -> Accumulators:
+    """Count the pairs whose contact state ``(..., P)`` changed since the last phase."""
+    return acc._replace(
         prev_contact=contact,
         toggles=acc.toggles + (contact != acc.prev_contact).astype(jnp.int32),
     )
+
+
+def update_trajectory(acc: Accumulators, r_tilde, sin_k, cos_k, contact) -> Accumulators:
+    """:func:`update_positions` and :func:`update_contacts` of one phase: ``r̃ (..., N,
+    2)``, contact state ``(..., P)``."""
+    return update_contacts(update_positions(acc, r_tilde, sin_k, cos_k), contact)
 
 
 def update_pair_stress(acc: Accumulators, sigma_pair, sin_1, cos_1) -> Accumulators:
@@ -125,3 +153,78 @@ def start_measurement(acc: Accumulators, r_tilde, contact) -> Accumulators:
         prev_contact=contact, toggles=jnp.zeros_like(acc.toggles),
         pair_sin=jnp.zeros_like(acc.pair_sin), pair_cos=jnp.zeros_like(acc.pair_cos),
     )
+
+
+# ------------------------------------------------------------------ named accumulators
+
+
+class Accumulator(NamedTuple):
+    """A named streaming sum of the run, per sample: ``init(n, capacity, K, dtype)`` its
+    zeroed fields ``fields`` of :class:`Accumulators` (no batch axis), ``update(acc, ...)``
+    adds one phase, ``finalize(acc, gamma0, n_step)`` gives the observable (any leading
+    batch axes)."""
+
+    name: str
+    fields: tuple
+    init: Callable
+    update: Callable
+    finalize: Callable
+
+
+def _stress_init(n, capacity, K, dtype):
+    del n, capacity
+    return jnp.zeros((K,), dtype), jnp.zeros((K,), dtype), jnp.zeros((3,), dtype)
+
+
+def _stress_finalize(acc, gamma0, n_step):
+    """``(G'_k, G''_k)`` of the cycle, ``(..., K)`` [k] (Eqs. 4, 5)."""
+    return M.harmonics_from_sums(acc.sum_sin, acc.sum_cos, gamma0, n_step)
+
+
+def _positions_init(n, capacity, K, dtype):
+    del capacity
+    return (jnp.zeros((n, 2), dtype), jnp.zeros((n, 2), dtype), jnp.zeros((K, n, 2), dtype),
+            jnp.zeros((K, n, 2), dtype))
+
+
+def _positions_finalize(acc, gamma0, n_step):
+    """``(R (..., N, 2), a⁽ⁿ⁾, b⁽ⁿ⁾ (..., K, N, 2))`` of the measured cycle [d0]
+    (unwrapped; :func:`jamshear.analysis.fourier.coefficients_from_sums`)."""
+    del gamma0
+    R, a, b = F.coefficients_from_sums(acc.sum_r, acc.sum_r_sin, acc.sum_r_cos, n_step)
+    return R + acc.r_start, a, b
+
+
+def _contacts_init(n, capacity, K, dtype):
+    del n, K, dtype
+    return jnp.zeros((capacity,), bool), jnp.zeros((capacity,), jnp.int32)
+
+
+def _contacts_finalize(acc, gamma0, n_step):
+    """Contact changes of each listed pair in the measured cycle, ``(..., P)`` (N_cc =
+    Σ ⌊t_p/2⌋ is derived in the result assembly, shared with AQS)."""
+    del gamma0, n_step
+    return acc.toggles
+
+
+def _pair_stress_init(n, capacity, K, dtype):
+    del n, K
+    return jnp.zeros((capacity,), dtype), jnp.zeros((capacity,), dtype)
+
+
+def _pair_stress_finalize(acc, gamma0, n_step):
+    """Per-pair moduli ``(G'_p, G''_p) = 2 Σ σ_p (sin θ, cos θ) / (n_step γ0)``,
+    ``(..., P)`` [k] (they sum to G', G'')."""
+    scale = n_step * jnp.asarray(gamma0)[..., None]
+    return 2.0 * acc.pair_sin / scale, 2.0 * acc.pair_cos / scale
+
+
+STRESS = Accumulator("stress", ("sum_sin", "sum_cos", "sum_diag"), _stress_init,
+                     update_stress, _stress_finalize)
+POSITIONS = Accumulator("positions", ("r_start", "sum_r", "sum_r_sin", "sum_r_cos"),
+                        _positions_init, update_positions, _positions_finalize)
+CONTACTS = Accumulator("contacts", ("prev_contact", "toggles"), _contacts_init,
+                       update_contacts, _contacts_finalize)
+PAIR_STRESS = Accumulator("pair_stress", ("pair_sin", "pair_cos"), _pair_stress_init,
+                          update_pair_stress, _pair_stress_finalize)
+ACCUMULATORS = (STRESS, POSITIONS, CONTACTS, PAIR_STRESS)  # in the field order

@@ -48,7 +48,8 @@ from jamshear import pairs as P
 from jamshear.checks import ParameterError, check_range, require_x64
 from jamshear.dynamics.overdamped import ListParams, System, maybe_rebuild
 from jamshear.io import Packings, packing_hash
-from jamshear.protocol import check_gamma0
+from jamshear.minimize import fire_minimize
+from jamshear.protocol import check_gamma0, phase, strain
 from jamshear.result import RunResult
 from jamshear.space import to_fractional, to_real
 
@@ -100,23 +101,16 @@ def _system(L, diameters, k):
 def _fire(s, pairs, L, gamma, k, cfg: AQSConfig, budget):
     """jax-md FIRE at fixed γ until max|F| ≤ ftol, the list goes stale or ``budget``
     iterations are used. Positions are ``s``; forces lab frame; shift by ``B⁻¹ Δr``."""
-    from jax_md import minimize as jmd_minimize
-
     def force(x, **_):
         return E.forces(x, pairs, L, gamma, k)
 
     def shift(x, dr, **_):
         return x + E.fractional_velocity(dr, L, gamma)
 
-    init, apply = jmd_minimize.fire_descent(force, shift, dt_start=0.05, dt_max=0.4)
+    def stale(x):
+        return P.needs_rebuild(pairs, x, L, gamma, cfg.lp.r_cut, cfg.lp.skin)
 
-    def cond(c):
-        st, n = c
-        stale = P.needs_rebuild(pairs, st.position, L, gamma, cfg.lp.r_cut, cfg.lp.skin)
-        return (jnp.max(jnp.abs(st.force)) > cfg.ftol) & (n < budget) & ~stale
-
-    st, n = jax.lax.while_loop(cond, lambda c: (apply(c[0]), c[1] + 1),
-                               (init(s), jnp.zeros((), jnp.int32)))
+    st, n = fire_minimize(force, shift, s, cfg.ftol, budget, stale)
     return st.position, n
 
 
@@ -267,9 +261,7 @@ def run_aqs(packings: Packings, gamma0, cycles: int, *, steps_per_cycle: int = 2
     require_x64()
     S, N = packings.n_samples, packings.n_particles
     g0 = np.broadcast_to(np.asarray(gamma0, np.float64), (S,)).copy()
-    check_gamma0(g0)
-    if np.any(g0 <= 0):
-        raise ParameterError(f"gamma0={g0.min():g} must be > 0 for AQS moduli")
+    check_gamma0(g0, positive=True)
     cycles = check_range("cycles", cycles, 1, None, integer=True)
     M_ = check_range("steps_per_cycle", steps_per_cycle, 8, None, integer=True)
     K = check_range("K", K, 1, (M_ - 1) // 2, integer=True)
@@ -288,10 +280,9 @@ def run_aqs(packings: Packings, gamma0, cycles: int, *, steps_per_cycle: int = 2
     r_cut = float(np.max(packings.diameters))
     cap = P.suggest_capacity(P.count_candidates(s0, L, 0.0, r_cut + skin, diam, skin))
     cfg = AQSConfig(minimizer, float(ftol), int(max_iter), ListParams(r_cut, skin, cap))
-    theta = 2 * np.pi * np.arange(M_) / M_
-    gam = g0[:, None] * np.sin(2 * np.pi * np.arange(1, M_ + 1) / M_)[None, :]
-    gam[:, -1] = 0.0  # the cycle closes exactly at γ = 0
-    gam = jnp.asarray(gam.T)  # (M, S)
+    theta = np.asarray(phase(np.arange(M_), M_))
+    # γ_{m+1}, (M, S); the phase is taken mod M, so the cycle closes exactly at γ = 0
+    gam = strain(jnp.arange(1, M_ + 1)[:, None], M_, g0[None, :])
 
     while True:
         state, sigma0, fm0 = _initial_jit(s0, diam, L, k, cfg)
@@ -380,7 +371,7 @@ def _results(v: dict) -> RunResult:
     state = v["state"]
     R, a, b = F.coefficients(jnp.asarray(L[:, None, None, None] * v["last_s"]), K)
     sig_last = v["sig"][:, -1]
-    gam_grid = g0[:, None] * np.sin(v["theta"])[None, :]
+    gam_grid = np.asarray(strain(np.arange(M_)[None, :], M_, g0[:, None]))
     loop = 0.5 * (v["sig"] + np.roll(v["sig"], -1, axis=-1)) * (
         np.roll(gam_grid, -1, axis=-1) - gam_grid)[:, None, :]
     data = {

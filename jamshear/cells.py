@@ -49,6 +49,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from jamshear.space import minimum_image_xy
+
 Array = jnp.ndarray
 
 _MARGIN = 1.0 + 1e-9  # relative head-room of a cell over the bound (rounding)
@@ -58,11 +60,7 @@ def pair_r2(s, L, gamma, a, b):
     """Squared Lees–Edwards separation ``|r_a − r_b|²`` of the index arrays ``a, b``;
     the operations of the dense search (``jamshear.pairs._candidates_one``) in the same
     order, so both searches accept the same pairs bit for bit."""
-    dsy = s[a, 1] - s[b, 1]
-    dsy = dsy - jnp.round(dsy)
-    u = s[a, 0] - s[b, 0] + gamma * dsy
-    u = u - jnp.round(u)
-    dx, dy = L * u, L * dsy
+    dx, dy = minimum_image_xy(s[a, 0] - s[b, 0], s[a, 1] - s[b, 1], L, gamma)
     return dx * dx + dy * dy
 
 
@@ -210,9 +208,5 @@ def pair_r2_sorted(xs, ys, L, gamma, a, b):
     """:func:`pair_r2` on coordinate arrays ``xs, ys (N,)`` and index arrays ``a, b``.
     Symmetric bit for bit (``x − y = −(y − x)``, ``round`` is odd), so the order of the
     two particles does not matter."""
-    dsy = ys[a] - ys[b]
-    dsy = dsy - jnp.round(dsy)
-    u = xs[a] - xs[b] + gamma * dsy
-    u = u - jnp.round(u)
-    dx, dy = L * u, L * dsy
+    dx, dy = minimum_image_xy(xs[a] - xs[b], ys[a] - ys[b], L, gamma)
     return dx * dx + dy * dy

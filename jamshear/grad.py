@@ -93,9 +93,7 @@ def run_moduli(s0, diameters, L, gamma0, k, pairs: P.PairList, *, n_step: int, c
         n = s.shape[-2]
         force = E.scatter_add(fij, pl.i, n) - E.scatter_add(fij, pl.j, n)
         sigma = -jnp.sum(dr[..., 0] * dr[..., 1] * coef) / L**2
-        u = P.max_nonaffine_displacement(jax.lax.stop_gradient(s), pl.s_ref, L)
-        bound = 2.0 * (1.0 + jnp.abs(gamma)) * u + jnp.abs(gamma - pl.gamma_ref) * (
-            r_cut + 2.0 * u)
+        bound = P.rebuild_drift(pl, jax.lax.stop_gradient(s), L, gamma, r_cut)
         drift = jnp.maximum(drift, jax.lax.stop_gradient(bound))
         s = s + dt_eff * E.fractional_velocity(force, L, gamma, zeta)
         return (s, ss + w * sigma * sn, sc_sum + w * sigma * cs, drift, w), None
@@ -149,17 +147,10 @@ _run_jit = jax.jit(_run, static_argnums=(6, 7))
 
 def _fire_solve(grad_s, s, L, ftol, max_steps):
     """FIRE on ``r = L s`` (γ = 0) with forces ``−grad_s/L``; stops at max|F| ≤ ftol."""
-    from jax_md import minimize as jmd_minimize
+    from jamshear.minimize import fire_minimize
 
-    init, apply = jmd_minimize.fire_descent(lambda x, **_: -grad_s(x / L) / L,
-                                            lambda x, dx, **_: x + dx,
-                                            dt_start=0.05, dt_max=0.4)
-
-    def cond(c):
-        return (jnp.max(jnp.abs(c[0].force)) > ftol) & (c[1] < max_steps)
-
-    st, _ = jax.lax.while_loop(cond, lambda c: (apply(c[0]), c[1] + 1),
-                               (init(L * s), jnp.zeros((), jnp.int32)))
+    st, _ = fire_minimize(lambda x, **_: -grad_s(x / L) / L, lambda x, dx, **_: x + dx,
+                          L * s, ftol, max_steps)
     return st.position / L
 
 

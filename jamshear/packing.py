@@ -7,7 +7,7 @@ relaxing with FIRE after every step to max |F| < ``ftol_step``; the target φ is
 with a minimisation to max |F| ≤ ``ftol`` (default 1e-13 k d0). Minimisation runs at
 γ = 0 in real coordinates (the box is square there), vmapped over samples.
 
-Minimiser: jax-md's FIRE (:func:`jax_md.minimize.fire_descent`) — measured against
+Minimiser: jax-md's FIRE (:func:`jamshear.minimize.fire_minimize`) — measured against
 optax L-BFGS in ``benchmarks/bench_minimize.py`` (see ``benchmarks/README.md``).
 """
 
@@ -18,13 +18,13 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax_md import minimize as jmd_minimize
 from jax_md import space as jmd_space
 
 from jamshear import energy as E
 from jamshear import pairs as P
 from jamshear.checks import ParameterError, check_n_particles, check_range, require_x64
 from jamshear.io import Packings
+from jamshear.minimize import fire_minimize
 
 SIZE_RATIO = 1.4
 
@@ -62,23 +62,11 @@ def _fire_segment(r, diameters, L, pairs, ftol, steps, r_cut, skin, k):
     def force(x, **_):
         return E.forces(x / L, pairs, L, 0.0, k)
 
-    init, apply = jmd_minimize.fire_descent(force, shift, dt_start=0.05, dt_max=0.4)
-    state = init(r)
+    def moved(x):
+        return P.needs_rebuild(pairs, x / L, L, 0.0, r_cut, skin)
 
-    def fmax(st):
-        return jnp.max(jnp.abs(st.force))
-
-    def cond(c):
-        st, n = c
-        moved = P.needs_rebuild(pairs, st.position / L, L, 0.0, r_cut, skin)
-        return (fmax(st) > ftol) & (n < steps) & ~moved
-
-    def body(c):
-        st, n = c
-        return apply(st), n + 1
-
-    state, n = jax.lax.while_loop(cond, body, (state, jnp.zeros((), jnp.int32)))
-    return jnp.mod(state.position, L), fmax(state), n
+    state, n = fire_minimize(force, shift, r, ftol, steps, moved)
+    return jnp.mod(state.position, L), jnp.max(jnp.abs(state.force)), n
 
 
 _fire_batch = jax.jit(

@@ -49,6 +49,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jamshear import cells
+from jamshear.space import minimum_image_xy
 
 
 Array = jnp.ndarray
@@ -74,15 +75,11 @@ def _candidates_one(s, L, gamma, r_list, diameters=None, skin=None):
     ``|r_ij| < min(r_list, d_ij + skin)``, ``d_ij = (d_i + d_j)/2``, when ``skin`` is
     given (one sample)."""
     n = s.shape[0]
-    # space.minimum_image on (N, N) components, not on an (N, N, 2) stack: same numbers,
+    # the minimum image on (N, N) components, not on an (N, N, 2) stack: same numbers,
     # 8-10x faster on CPU (N = 1000: 3.9 -> 0.4 ms) because nothing of size N² x 2 is
     # materialised
     sx, sy = s[:, 0], s[:, 1]
-    dsy = sy[:, None] - sy[None, :]
-    dsy = dsy - jnp.round(dsy)
-    u = sx[:, None] - sx[None, :] + gamma * dsy
-    u = u - jnp.round(u)
-    dx, dy = L * u, L * dsy
+    dx, dy = minimum_image_xy(sx[:, None] - sx[None, :], sy[:, None] - sy[None, :], L, gamma)
     r2 = dx * dx + dy * dy
     upper = jnp.arange(n)[:, None] < jnp.arange(n)[None, :]
     if skin is None:
@@ -248,13 +245,20 @@ def max_nonaffine_displacement(s, s_ref, L) -> Array:
     return jnp.asarray(L) * jnp.sqrt(jnp.max(jnp.sum(du * du, axis=-1), axis=-1))
 
 
-def needs_rebuild(pairs: PairList, s, L, gamma, r_cut: float, skin: float) -> Array:
-    """Shear-aware rebuild test (module docstring), one bool per sample ``(...)``."""
+def rebuild_drift(pairs: PairList, s, L, gamma, r_cut) -> Array:
+    """The left side of the shear-aware rebuild bound (module docstring),
+    ``2 (1 + |γ|) u + |γ − γ_build| (r_cut + 2u)`` with ``u = max_i |L (s_i − s_i^build)|``,
+    per sample ``(...)`` [d0]: the list is valid while it stays below the skin."""
     u = max_nonaffine_displacement(s, pairs.s_ref, L)
-    drift = 2.0 * (1.0 + jnp.abs(gamma)) * u + jnp.abs(gamma - pairs.gamma_ref) * (
+    return 2.0 * (1.0 + jnp.abs(gamma)) * u + jnp.abs(gamma - pairs.gamma_ref) * (
         r_cut + 2.0 * u
     )
-    return drift >= skin
+
+
+def needs_rebuild(pairs: PairList, s, L, gamma, r_cut: float, skin: float) -> Array:
+    """Shear-aware rebuild test (module docstring), one bool per sample ``(...)``:
+    :func:`rebuild_drift` ``≥ skin``."""
+    return rebuild_drift(pairs, s, L, gamma, r_cut) >= skin
 
 
 def pair_keys(pairs: PairList, n: int) -> Array:

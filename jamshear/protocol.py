@@ -52,19 +52,37 @@ def oscillation(omega: float, dt: float = 0.05, cycles: int = 20,
     return Oscillation(omega, dt, n, 2.0 * math.pi / (omega * n), cycles)
 
 
-def check_gamma0(gamma0) -> None:
+def check_gamma0(gamma0, positive: bool = False) -> None:
+    """The one γ0 check: every amplitude in ``[0, 1/2]`` (``positive``: in ``(0, 1/2]``,
+    e.g. for AQS moduli), since a tilted box equals Lees–Edwards only while |γ| ≤ 1/2;
+    raises :class:`~jamshear.checks.ParameterError`."""
     for g in jnp.atleast_1d(jnp.asarray(gamma0, float)).tolist():
         check_range(
-            "gamma0", g, 0.0, MAX_ABS_STRAIN,
-            hint="a tilted box equals Lees–Edwards only while |γ| ≤ 1/2",
+            "gamma0", g, 0.0, MAX_ABS_STRAIN, lo_open=positive,
+            hint="a tilted box equals Lees–Edwards only while |γ| ≤ 1/2"
+            + ("; AQS moduli need γ0 > 0" if positive else ""),
         )
 
 
-def phase(step, n_step: int):
-    """``θ_n = 2π (n mod n_step)/n_step`` from the integer step count."""
-    return (2.0 * jnp.pi / n_step) * jnp.mod(step, n_step)
+def phase(step, n_step: int, half: bool = False):
+    """``θ_n = 2π (n mod n_step)/n_step`` from the integer step count (``half``: the
+    mid-step phase ``θ_{n+½} = 2π ((n mod n_step) + ½)/n_step``)."""
+    m = jnp.mod(step, n_step)
+    if half:
+        m = m + 0.5
+    return (2.0 * jnp.pi / n_step) * m
 
 
-def strain(step, n_step: int, gamma0):
-    """``γ_n = γ0 sin θ_n``, shape of ``gamma0``."""
-    return jnp.asarray(gamma0) * jnp.sin(phase(step, n_step))
+def strain(step, n_step: int, gamma0, half: bool = False):
+    """``γ_n = γ0 sin θ_n`` (``half``: ``γ_{n+½}``), shape of ``gamma0``."""
+    return jnp.asarray(gamma0) * jnp.sin(phase(step, n_step, half))
+
+
+def strain_increment(step, n_step: int, gamma0):
+    """``Δγ_n = γ0 (sin θ_{n+1} − sin θ_n)``, the strain change of step n."""
+    return jnp.asarray(gamma0) * (jnp.sin(phase(step + 1, n_step)) - jnp.sin(phase(step, n_step)))
+
+
+def strain_rate(step, n_step: int, gamma0, omega: float):
+    """``γ̇_n = γ0 ω cos θ_n`` [1/τ0]."""
+    return jnp.asarray(gamma0) * omega * jnp.cos(phase(step, n_step))

@@ -12,7 +12,6 @@ from jamshear import accumulate as A
 from jamshear import pairs as P
 from jamshear import schema
 from jamshear.analysis import contacts as C
-from jamshear.analysis import fourier as F
 from jamshear.analysis import states as ST
 from jamshear.result import RunResult
 
@@ -79,16 +78,16 @@ def results(state, acc, tracker, system, config, osc, lp, packings, phash, meta,
     """The :class:`RunResult` of an oscillatory run from its final stepper state, the
     accumulators and the per-cycle records."""
     n_step, K = osc.steps_per_cycle, config.K
-    R, a, b = F.coefficients_from_sums(acc.sum_r, acc.sum_r_sin, acc.sum_r_cos, n_step)
+    R, a, b = A.POSITIONS.finalize(acc, system.gamma0, n_step)
+    pair_G, pair_Gpp = A.PAIR_STRESS.finalize(acc, system.gamma0, n_step)
     g0 = np.asarray(config.gamma0)
     data = {
         "G_storage_n_cycle": tracker.G_cycle, "G_loss_n_cycle": tracker.Gpp_cycle,
         "strobe_positions": tracker.strobe,
-        "fourier/R": np.asarray(R + acc.r_start), "fourier/a": np.asarray(a),
+        "fourier/R": np.asarray(R), "fourier/a": np.asarray(a),
         "fourier/b": np.asarray(b),
-        "contact_toggles": np.asarray(acc.toggles),
-        "pair_G_storage": np.asarray(2.0 * acc.pair_sin / (n_step * system.gamma0[:, None])),
-        "pair_G_loss": np.asarray(2.0 * acc.pair_cos / (n_step * system.gamma0[:, None])),
+        "contact_toggles": np.asarray(A.CONTACTS.finalize(acc, system.gamma0, n_step)),
+        "pair_G_storage": np.asarray(pair_G), "pair_G_loss": np.asarray(pair_Gpp),
         "pair_i": np.asarray(state.pairs.i), "pair_j": np.asarray(state.pairs.j),
         "final_positions": np.asarray(system.L[:, None, None] * state.s),
         "trajectory/positions": tracker.traj, "trajectory/sigma": tracker.traj_sigma,

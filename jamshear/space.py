@@ -92,10 +92,18 @@ def minimum_image(ds, L, gamma) -> Array:
     Returns:
       real separations ``(..., 2)``.
     """
-    dsy = ds[..., 1] - jnp.round(ds[..., 1])
-    u = ds[..., 0] + gamma * dsy
+    dx, dy = minimum_image_xy(ds[..., 0], ds[..., 1], L, gamma)
+    return jnp.stack([dx, dy], axis=-1)
+
+
+def minimum_image_xy(dsx, dsy, L, gamma):
+    """:func:`minimum_image` on separate components: ``(dx, dy)`` from ``(Δs_x, Δs_y)``,
+    all of one shape (or broadcastable). The form the hot loops use (pair pass, list
+    searches): nothing of shape ``(..., 2)`` is materialised."""
+    dsy = dsy - jnp.round(dsy)
+    u = dsx + gamma * dsy
     u = u - jnp.round(u)
-    return jnp.stack([L * u, L * dsy], axis=-1)
+    return L * u, L * dsy
 
 
 def remap(s, gamma):
@@ -131,11 +139,3 @@ def jax_md_space(L, gamma=0.0) -> ShearedSpace:
     )
     return ShearedSpace(disp, shift)
 
-
-def check_strain(gamma0: float) -> None:
-    """Refuse oscillation amplitudes outside the range a tilted box represents."""
-    if not (0.0 <= float(gamma0) <= MAX_ABS_STRAIN):
-        raise ValueError(
-            f"gamma0={gamma0!r} is outside [0, {MAX_ABS_STRAIN}]: a tilted box equals "
-            "Lees–Edwards only while |γ| ≤ 1/2 (use jamshear.space.remap beyond)."
-        )

@@ -151,12 +151,19 @@ def test_remap_batched():
     np.testing.assert_allclose(space.to_real(s2, 3.0, g2), space.to_real(s, 3.0, g), atol=1e-13)
 
 
-def test_check_strain_refuses_beyond_half():
-    space.check_strain(0.0)
-    space.check_strain(0.5)
-    for bad in [0.51, -0.1, 2.0]:
-        with pytest.raises(ValueError, match="gamma0"):
-            space.check_strain(bad)
+def test_the_gamma0_check_refuses_beyond_half():
+    """The one γ0 check (jamshear.protocol.check_gamma0): [0, 1/2], or (0, 1/2] for AQS."""
+    from jamshear.checks import ParameterError
+    from jamshear.protocol import check_gamma0
+
+    check_gamma0(0.0)
+    check_gamma0([0.5, 0.1])
+    check_gamma0(0.5, positive=True)
+    for bad in [0.51, -0.1, 2.0, [0.1, 0.6]]:
+        with pytest.raises(ParameterError, match="gamma0"):
+            check_gamma0(bad)
+    with pytest.raises(ParameterError, match="gamma0=0"):
+        check_gamma0(0.0, positive=True)
 
 
 def test_jax_md_space_displacement_with_box_per_call():

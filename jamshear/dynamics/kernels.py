@@ -46,6 +46,7 @@ import jax.numpy as jnp
 from jax import lax
 
 from jamshear.pairs import PairList
+from jamshear.space import minimum_image_xy
 
 Array = jnp.ndarray
 
@@ -74,12 +75,8 @@ def _pair_core(s, i, j, mask, dij, L, gamma, k):
     ``s (N, 2)``; ``L, γ, k`` scalars or per-pair ``(P,)``."""
     n = s.shape[0]
     sx, sy = s[:, 0], s[:, 1]
-    dsx = _take(sx, i, True) - _take(sx, j)
-    dsy = _take(sy, i, True) - _take(sy, j)
-    dsy = dsy - jnp.round(dsy)
-    u = dsx + gamma * dsy
-    u = u - jnp.round(u)
-    dx, dy = L * u, L * dsy
+    dx, dy = minimum_image_xy(_take(sx, i, True) - _take(sx, j),
+                              _take(sy, i, True) - _take(sy, j), L, gamma)
     r = jnp.sqrt(jnp.where(mask, dx * dx + dy * dy, 1.0))
     c = k * (dij - r) / r  # −U'(r)/r where δ = d_ij − r > 0; its sign is the sign of δ
     contact = mask & (c > 0)

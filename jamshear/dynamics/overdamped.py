@@ -22,6 +22,7 @@ import jax.numpy as jnp
 
 from jamshear import energy as E
 from jamshear import pairs as P
+from jamshear import protocol as PR
 from jamshear.dynamics import kernels
 
 Array = jnp.ndarray
@@ -143,12 +144,11 @@ def overdamped(n_step: int, dt_eff: float, lp: ListParams) -> Stepper:
     def init(s, system: System, step=0) -> OverdampedState:
         s = jnp.asarray(s)
         step = jnp.asarray(step, jnp.int64)
-        gamma = system.gamma0 * jnp.sin(2 * jnp.pi * jnp.mod(step, n_step) / n_step)
+        gamma = PR.strain(step, n_step, system.gamma0)
         return OverdampedState(s, lp.build(s, system.diameters, system.L, gamma), step)
 
     def step(state: OverdampedState, system: System, per_pair=()):
-        theta = (2 * jnp.pi / n_step) * jnp.mod(state.step, n_step)
-        gamma = system.gamma0 * jnp.sin(theta)
+        gamma = PR.strain(state.step, n_step, system.gamma0)
         pairs, per_pair, rebuilt = maybe_rebuild(state.pairs, state.s, system, gamma, lp,
                                                  per_pair)
         fz, sigma, contact, pair_sigma = kernels.pair_pass_complex(state.s, pairs, system.L,
@@ -157,8 +157,7 @@ def overdamped(n_step: int, dt_eff: float, lp: ListParams) -> Stepper:
         v = E.fractional_velocity(force, system.L, gamma, system.zeta)
         s = state.s + dt_eff * v
         new = OverdampedState(s, pairs, state.step + 1)
-        theta_next = (2 * jnp.pi / n_step) * jnp.mod(state.step + 1, n_step)
-        work = sigma * system.L**2 * system.gamma0 * (jnp.sin(theta_next) - jnp.sin(theta))
+        work = sigma * system.L**2 * PR.strain_increment(state.step, n_step, system.gamma0)
         # ζ |ṙ_na|² Δt with the non-affine velocity ṙ_na = B ds/dt = F/ζ
         # (|F_i|² from the complex force: the (N, 2) copy above then has one consumer
         # and is fused into the update instead of being materialised)

@@ -47,6 +47,7 @@ import jax.numpy as jnp
 
 from jamshear import energy as E
 from jamshear import pairs as P
+from jamshear import protocol as PR
 from jamshear.checks import check_range
 from jamshear.dynamics.overdamped import ListParams, StepAux, Stepper, System, maybe_rebuild
 
@@ -157,22 +158,20 @@ def underdamped(n_step: int, dt_eff: float, lp: ListParams, mass: float = 1.0,
         eta = check_range("eta", eta, 0.0, None)
     predict = eta is None or eta > 0.0
     omega = 2.0 * math.pi / (n_step * dt_eff)
-    c = 2.0 * math.pi / n_step
 
     def init(s, system: System, step=0, p=None) -> UnderdampedState:
         s = jnp.asarray(s)
         step = jnp.asarray(step, jnp.int64)
-        gamma = system.gamma0 * jnp.sin(c * jnp.mod(step, n_step))
+        gamma = PR.strain(step, n_step, system.gamma0)
         pairs = lp.build(s, system.diameters, system.L, gamma)
         p = jnp.zeros_like(s) if p is None else jnp.asarray(p, s.dtype)
         return UnderdampedState(s, pairs, step, p)
 
     def step(state: UnderdampedState, system: System, per_pair=()):
-        ph = jnp.mod(state.step, n_step).astype(state.s.dtype)
         g0 = system.gamma0
-        gamma = g0 * jnp.sin(c * ph)
-        gamma_dot = g0 * omega * jnp.cos(c * ph)
-        gamma_mid = g0 * jnp.sin(c * (ph + 0.5))
+        gamma = PR.strain(state.step, n_step, g0)
+        gamma_dot = PR.strain_rate(state.step, n_step, g0, omega)
+        gamma_mid = PR.strain(state.step, n_step, g0, half=True)
         pairs, per_pair, rebuilt = maybe_rebuild(state.pairs, state.s, system, gamma, lp,
                                                  per_pair)
         eta_s = jnp.sqrt(mass * system.k) if eta is None else eta

@@ -1,0 +1,358 @@
+"""The engine: the one place that batches samples, shards them over devices and jits a
+chunk of time steps (docs/architecture.md, "engine").
+
+A run advances a batch of S samples (per-sample L, γ0, diameters, k, ζ in
+:class:`~jamshear.dynamics.overdamped.System`; common ω, Δt) in jitted *chunks*: a chunk
+takes the stepper state, the accumulators and a number of grid steps and returns them
+advanced, with two status flags (all positions finite, a pair list overflowed) that the
+host driver (:mod:`jamshear.driver`) reads between chunks.
+
+Steppers reach the engine through one interface, :class:`ChunkStepper`:
+
+* fixed-step steppers (overdamped Euler, underdamped leapfrog) are ``(init, step)``
+  pairs; :func:`fixed_step` wraps one into ``advance`` (a ``lax.fori_loop`` of
+  ``step`` with the accumulator updates of docs/model.md §5–7), which takes any leading
+  batch axis;
+* adaptive steppers (RKC2, :mod:`jamshear.dynamics.rkc`) provide ``advance`` for one
+  sample themselves (each sample takes its own steps to the same phase target).
+
+How the batch is laid out is decided here and only here: the whole batch one step at
+a time (``order="steps"``; inside the pair pass the samples are a ``lax.map`` on CPU or
+one flat system with offset indices elsewhere, :func:`jamshear.dynamics.kernels.
+pair_pass_complex`), or each sample through the whole chunk in turn (``"samples"``,
+``lax.map`` around the step loop: measured faster on one-thread CPU devices, see
+:func:`make_chunk`). Samples never interact (per-sample list rebuilds), so both orders
+give the same numbers. Over several devices the sample axis is split with
+``jax.shard_map`` (:func:`shard_over_batch`); the flags are reduced over the devices.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+import os
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jamshear import accumulate as A
+from jamshear import energy as E
+from jamshear import pairs as P
+from jamshear import protocol as PR
+from jamshear.checks import ParameterError
+from jamshear.dynamics.overdamped import ListParams, System
+from jamshear.space import to_nonaffine
+
+# dynamics name -> "module:factory"; a factory(n_step, dt_eff, ListParams, config) returns
+# a fixed-step Stepper(init, step) whose state has fields s, pairs, step (and any others
+# it needs), or an adaptive Stepper(init, advance) (see ChunkStepper).
+DYNAMICS = {
+    "overdamped": "jamshear.dynamics.overdamped:from_config",
+    "underdamped": "jamshear.dynamics.underdamped:from_config",
+}
+# overdamped integrators other than the dynamics' own fixed step ("euler")
+INTEGRATOR_FACTORIES = {"rkc": "jamshear.dynamics.rkc:from_config"}
+
+# Pair-list head-room of the time loop: every padding slot costs as much as a real pair in
+# the fixed-shape pair pass (N = 1000: 41.5 µs/step at capacity 1.34 × count, 31.3 µs at
+# 1.06 ×; benchmarks/README.md), and the candidate count of a packing changes only by a few
+# per cent under shear, so the list is sized tightly; a rebuild that finds more pairs sets
+# the overflow flag and the chunk is redone with a larger list (no pair is ever dropped).
+LIST_HEADROOM = {"factor": 1.05, "quantum": 64}
+
+ORDERS = ("samples", "steps")
+
+
+class ChunkStepper(NamedTuple):
+    """The one stepper interface of the engine (fixed and adaptive steps).
+
+    ``init(s0 (S, N, 2), system) -> state`` builds the state of a batch at step 0 (fields
+    ``s``, ``pairs``, ``step`` and the stepper's own); ``advance(state, acc, system,
+    nsteps, measure) -> (state, acc, fault)`` moves it ``nsteps`` grid steps of Δt_eff
+    ahead (``measure``: also add to the measured-cycle sums of
+    :class:`~jamshear.accumulate.Accumulators`; ``fault``: a bool, true when the stepper
+    gave up, e.g. a collapsed adaptive step). ``per_sample``: ``advance`` takes one
+    sample without a batch axis (and its ``state.step`` is the batch's shared scalar);
+    otherwise it takes any leading batch axis.
+    """
+
+    init: Callable
+    advance: Callable
+    per_sample: bool
+
+
+def stepper_factory(name: str):
+    """The factory of a fixed-step dynamics in :data:`DYNAMICS`."""
+    mod, fn = DYNAMICS[name].split(":")
+    return getattr(importlib.import_module(mod), fn)
+
+
+def stepper_for(config):
+    """The stepper factory of a run's dynamics and integrator (``config``: a
+    :class:`~jamshear.oscillatory.RunConfig`)."""
+    name = getattr(config, "integrator", "euler")
+    if name in INTEGRATOR_FACTORIES:
+        mod, fn = INTEGRATOR_FACTORIES[name].split(":")
+        return getattr(importlib.import_module(mod), fn)
+    return stepper_factory(config.dynamics)
+
+
+def fixed_step(stepper, n_step: int) -> ChunkStepper:
+    """:class:`ChunkStepper` of a fixed-step ``(init, step)`` pair.
+
+    Each step n adds, at the phase ``θ_n`` before the step (docs/model.md §5–7), ``σ_n sin
+    kθ_n``, ``σ_n cos kθ_n`` and the step's energy flow; with ``measure`` also the
+    non-affine positions ``r̃ = L s_n`` (Fourier sums), the contact toggles and the
+    per-pair stress (first harmonic). ``measure`` is a Python bool (static)."""
+
+    def advance(state, acc, system: System, nsteps, measure: bool):
+        K = acc.sum_sin.shape[-1]
+
+        def body(_, carry):
+            state, acc = carry
+            step0 = state.step
+            sin_k, cos_k = A.harmonic_weights(PR.phase(step0, n_step), K)
+            per_pair = tuple(getattr(acc, f) for f in A.PER_PAIR) if measure else ()
+            s_before = state.s
+            state, aux, per_pair = stepper.step(state, system, per_pair)
+            if measure:  # per-pair sums followed their pairs through a rebuild
+                acc = acc._replace(**dict(zip(A.PER_PAIR, per_pair)))
+            acc = A.STRESS.update(acc, aux.sigma, sin_k, cos_k, aux.diag)
+            if measure:
+                acc = A.POSITIONS.update(acc, to_nonaffine(s_before, system.L), sin_k, cos_k)
+                acc = A.CONTACTS.update(acc, aux.contact)
+                pair_sigma = (aux.pair_sigma if aux.pair_sigma is not None else pair_stress(
+                    s_before, state.pairs, system, PR.strain(step0, n_step, system.gamma0)))
+                acc = A.PAIR_STRESS.update(acc, pair_sigma, sin_k[0], cos_k[0])
+            return state, acc
+
+        state, acc = jax.lax.fori_loop(0, nsteps, body, (state, acc))
+        return state, acc, jnp.zeros((), bool)
+
+    return ChunkStepper(stepper.init, advance, False)
+
+
+def chunk_stepper(n_step: int, dt_eff: float, lp: ListParams, config) -> ChunkStepper:
+    """The :class:`ChunkStepper` of a run (``config``: a ``RunConfig``)."""
+    st = stepper_for(config)(n_step, dt_eff, lp, config)
+    if hasattr(st, "advance"):  # adaptive: advances one sample to a phase target itself
+        return ChunkStepper(st.init, st.advance, True)
+    return fixed_step(st, n_step)
+
+
+def default_order(mesh=None) -> str:
+    """``"samples"`` on CPU devices pinned to one thread (``intra_op_parallelism_threads=1``
+    in ``XLA_FLAGS``), else ``"steps"`` (see :func:`make_chunk`)."""
+    platform = mesh.devices.flat[0].platform if mesh is not None else jax.default_backend()
+    one_thread = "intra_op_parallelism_threads=1" in os.environ.get("XLA_FLAGS", "")
+    return "samples" if platform == "cpu" and one_thread else "steps"
+
+
+def map_samples(advance, state, acc, system: System, nsteps, measure, keep_axis: bool):
+    """``advance`` applied to each sample in turn (``lax.map``). Leaves without a sample
+    axis (the global step count) are shared, not mapped; ``keep_axis``: each sample is
+    passed with a batch axis of length 1 (fixed-step steppers)."""
+    leaves, tree = jax.tree.flatten((state, acc, system))
+    batched = [jnp.ndim(x) > 0 for x in leaves]
+
+    def one(xs):
+        it = iter(xs)
+        full = [(next(it)[None] if keep_axis else next(it)) if b else x
+                for x, b in zip(leaves, batched)]
+        st, ac, sy = jax.tree.unflatten(tree, full)
+        st, ac, fault = advance(st, ac, sy, nsteps, measure)
+        out = jax.tree.leaves((st, ac))
+        if keep_axis:
+            out = [x[0] if jnp.ndim(x) > 0 else x for x in out]
+        return out, fault
+
+    out, fault = jax.lax.map(one, [x for x, b in zip(leaves, batched) if b])
+    n_out = len(jax.tree.leaves((state, acc)))
+    out = [x if b else x[0] for x, b in zip(out, batched[:n_out])]
+    state, acc = jax.tree.unflatten(jax.tree.structure((state, acc)), out)
+    return state, acc, fault
+
+
+def _chunk_fn(cs: ChunkStepper, order: str, mesh, measure):
+    """The traceable chunk ``(state, acc, system, nsteps[, measure]) -> (state, acc,
+    finite, overflow)``."""
+
+    def chunk(state, acc, system: System, nsteps, measure_=measure):
+        if cs.per_sample or (order == "samples" and state.s.shape[0] > 1):
+            state, acc, fault = map_samples(cs.advance, state, acc, system, nsteps, measure_,
+                                            keep_axis=not cs.per_sample)
+        else:
+            state, acc, fault = cs.advance(state, acc, system, nsteps, measure_)
+        finite = jnp.all(jnp.isfinite(state.s))
+        if cs.per_sample:
+            finite = finite & ~jnp.any(fault)
+        overflow = jnp.any(state.pairs.overflow)
+        if mesh is not None:  # flags are global over the shards
+            finite = jax.lax.pmin(finite.astype(jnp.int32), "batch") > 0
+            overflow = jax.lax.pmax(overflow.astype(jnp.int32), "batch") > 0
+        return state, acc, finite, overflow
+
+    return chunk
+
+
+@functools.lru_cache(maxsize=16)
+def _jit_measure_traced(cs: ChunkStepper):
+    """Adaptive steppers compile for long (~20 s): runs of the same schedule, list size
+    and tolerance share one compilation (the stepper factory caches ``cs``), and
+    ``measure`` is an argument (per-sample values travel in the arguments)."""
+    return jax.jit(_chunk_fn(cs, "samples", None, None))
+
+
+def make_chunk(n_step: int, dt_eff: float, lp: ListParams, config, measure: bool,
+               mesh=None, order: str | None = None):
+    """Jitted ``chunk(state, acc, system, nsteps) -> (state, acc, finite, overflow)``.
+
+    Args:
+      n_step, dt_eff: the schedule (steps per cycle, time step [τ0]);
+        lp: pair-list parameters (static: part of the program).
+      config: a ``RunConfig`` (its dynamics and integrator choose the stepper).
+      measure: add to the measured-cycle sums (the last cycle).
+      mesh: :func:`batch_mesh` to shard the sample axis over, or None.
+      order: loop order over (samples, steps) for fixed-step steppers: ``"steps"``
+        advances the whole batch one step at a time; ``"samples"`` advances each sample
+        through the whole chunk in turn (``lax.map`` over samples around the step loop).
+        Both give the same numbers; on a CPU ``"samples"`` keeps one sample's ~0.1 MB
+        of state in cache across the chunk instead of streaming the batch's state every
+        step: with one thread per device (``jamshear --cpu-devices``) N = 1000, B = 8
+        takes 34.3 instead of 42.9 µs per sample-step; with XLA's default multi-threaded
+        CPU device ``"steps"`` is faster (35.8 vs 53.0: the thread pool works across the
+        batch), as on a GPU (``benchmarks/bench_ensemble.py --order``). Default:
+        :func:`default_order`. Adaptive steppers always run sample by sample, and
+        ``finite`` is false also when a sample's step size collapsed.
+    ``state``/``acc``: the stepper's state and :class:`~jamshear.accumulate.Accumulators`
+    with a leading sample axis S; ``nsteps``: grid steps of Δt_eff (for an adaptive
+    stepper, the phase target).
+    """
+    cs = chunk_stepper(n_step, dt_eff, lp, config)
+    if order is None:
+        order = default_order(mesh)
+    if order not in ORDERS:
+        raise ParameterError(f"order={order!r} is not one of {list(ORDERS)}")
+    if cs.per_sample and mesh is None:
+        f = _jit_measure_traced(cs)
+        return lambda state, acc, system, nsteps: f(state, acc, system, nsteps,
+                                                    jnp.asarray(measure))
+    chunk = _chunk_fn(cs, order, mesh, measure)
+    if mesh is None:
+        return jax.jit(chunk)
+    return shard_over_batch(chunk, mesh)
+
+
+# ------------------------------------------------------------------ devices
+
+
+def _batch_specs(tree):
+    """Leading axis of every array is the sample axis; scalars are replicated."""
+    from jax.sharding import PartitionSpec
+
+    return jax.tree.map(lambda x: PartitionSpec("batch") if jnp.ndim(x) else PartitionSpec(),
+                        tree)
+
+
+def shard_over_batch(chunk, mesh):
+    """Run ``chunk`` with the sample axis split over the devices of ``mesh`` (each
+    device advances its own sub-batch; no communication but the flags).
+
+    The inputs are placed with the batch sharding before every call. Without that the
+    first call (host or single-device inputs) and the next ones (the previous call's
+    sharded outputs) have different input shardings, and ``jit`` compiled the chunk a
+    second time in the second call (~1.5 s at N = 1000; in ``bench_ensemble.py`` this
+    looked like a fixed cost of several ms per step)."""
+    from jax.sharding import NamedSharding, PartitionSpec
+
+    compiled = {}
+
+    def place(tree):
+        return jax.device_put(tree, jax.tree.map(lambda s: NamedSharding(mesh, s),
+                                                 _batch_specs(tree)))
+
+    def call(state, acc, system, nsteps):
+        if "f" not in compiled:
+            in_specs = (_batch_specs(state), _batch_specs(acc), _batch_specs(system),
+                        PartitionSpec())
+            out_specs = (_batch_specs(state), _batch_specs(acc), PartitionSpec(),
+                         PartitionSpec())
+            compiled["f"] = jax.jit(jax.shard_map(chunk, mesh=mesh, in_specs=in_specs,
+                                                  out_specs=out_specs, check_vma=False))
+        state, acc, system = place((state, acc, system))
+        return compiled["f"](state, acc, system, place(jnp.asarray(nsteps)))
+
+    call.compiled = compiled  # for tests: the jitted function, once built
+    return call
+
+
+def batch_mesh(devices=None):
+    """A 1-D mesh named ``"batch"`` over ``devices`` (default: all local devices), or
+    None for a single device."""
+    from jax.sharding import Mesh
+
+    devices = list(jax.local_devices() if devices is None else devices)
+    if len(devices) < 2:
+        return None
+    return Mesh(np.array(devices), ("batch",))
+
+
+def auto_chunk(S: int, N: int) -> int:
+    """Steps per chunk when the run does not fix them: ~2e7 particle-steps, in
+    [200, 200 000]."""
+    return int(np.clip(2e7 / (S * N), 200, 200_000))
+
+
+# ------------------------------------------------------------------ between chunks
+
+
+def make_observe(n_step: int, dt_eff: float, lp: ListParams, config):
+    """σ, contacts and energy flow at the current state, as the next step measures them
+    (host bookkeeping outside the loop; the stepped state is discarded). Returns a jitted
+    ``observe(state, system) -> (sigma (S,), contact (S, P), pairs, diag (S, 3))``."""
+    stepper = stepper_factory(config.dynamics)(n_step, dt_eff, lp, config)
+
+    def observe(state, system):
+        new, aux, _ = stepper.step(state, system, ())
+        return aux.sigma, aux.contact, new.pairs, aux.diag
+
+    return jax.jit(observe)
+
+
+@jax.jit
+def cycle_end_energy(state, system: System):
+    """Potential energy ``(S,)`` at a cycle end (γ = 0) [k d0²]."""
+    return E.energy(state.s, state.pairs, system.L, jnp.zeros_like(system.L), system.k)
+
+
+@jax.jit
+def record_values(state, system: System, sigma, contact, fresh):
+    """What a recorded phase keeps: ``(r̃ = L s (S, N, 2), σ (S,), mean contacts per
+    particle (S,), step ())``."""
+    z = E.contacts_per_particle(contact, fresh, state.s.shape[-2])
+    return to_nonaffine(state.s, system.L), sigma, jnp.mean(z, axis=-1), state.step
+
+
+def reallocate(state, acc, system: System, lp: ListParams, n_step: int):
+    """The pair lists rebuilt with ``lp.capacity`` at the state's strain (after an
+    overflow); per-pair accumulators follow their pairs."""
+    gamma = PR.strain(state.step, n_step, system.gamma0)
+    new = lp.build(state.s, system.diameters, system.L, gamma, jit=True)
+    acc = carry_pairs(acc, state.pairs, new, state.s.shape[-2])
+    return state._replace(pairs=new), acc
+
+
+def carry_pairs(acc, old, new, n):
+    """Per-pair accumulators follow their pairs from list ``old`` to list ``new``."""
+    return acc._replace(**{f: P.carry_over(old, new, getattr(acc, f), n,
+                                           fill=jnp.zeros((), getattr(acc, f).dtype))
+                           for f in A.PER_PAIR})
+
+
+def pair_stress(s, pairs, system: System, gamma):
+    """Per-pair spring stress ``σ_p = x y U'(r)/(r L²)`` (Eq. 6 before the pair sum), for
+    dynamics whose step does not return it (``StepAux.pair_sigma`` is None)."""
+    dr, r, du, _, _ = E.pair_terms(s, pairs, system.L, gamma, system.k)
+    return dr[..., 0] * dr[..., 1] * du / r / system.L[..., None] ** 2

@@ -1,0 +1,133 @@
+"""The engine (jamshear.engine) and the named accumulators (jamshear.accumulate):
+loop orders agree, the chunk equals a plain Python loop over the stepper's steps, and the
+accumulators finalize an analytic stress signal to its moduli."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jamshear import accumulate as A
+from jamshear import driver as DR
+from jamshear import engine as EN
+from jamshear import oscillatory as O
+from jamshear import protocol as PR
+from jamshear.dynamics.overdamped import ListParams, System, overdamped
+
+N, B, N_STEP, DT = 32, 3, 40, 0.05
+
+
+@pytest.fixture(scope="module")
+def batch():
+    rng = np.random.default_rng(0)
+    d = np.tile(np.r_[np.ones(N // 2), np.full(N // 2, 1 / 1.4)], (B, 1))
+    L = np.sqrt(np.sum(np.pi * d**2 / 4, -1) / 0.85)
+    s = jnp.asarray(rng.uniform(0, 1, (B, N, 2)))
+    system = System(jnp.asarray(L), jnp.asarray(d), jnp.asarray([0.01, 0.05, 0.1]),
+                    jnp.ones(B), jnp.ones(B))
+    lp = ListParams(1.0, 0.3, 512)
+    cfg = O.make_config([0.01, 0.05, 0.1], 2 * np.pi / (N_STEP * DT), samples=B, dt=DT,
+                        cycles=2)
+    return s, system, lp, cfg
+
+
+def _chunk(batch, measure, order, nsteps=25):
+    s, system, lp, cfg = batch
+    state = overdamped(N_STEP, DT, lp).init(s, system)
+    acc = A.init(B, N, lp.capacity, cfg.K)
+    if measure:
+        acc = A.start_measurement(acc, system.L[:, None, None] * s, jnp.zeros((B, 512), bool))
+    chunk = EN.make_chunk(N_STEP, DT, lp, cfg, measure, None, order)
+    return jax.device_get(chunk(state, acc, system, nsteps))
+
+
+@pytest.mark.slow  # two chunk compilations per case (~30 s on the loaded 2-core machine)
+@pytest.mark.parametrize("measure", [False, True])
+def test_sample_and_step_orders_give_the_same_numbers(batch, measure):
+    """Samples never interact, so advancing the batch step by step or each sample through
+    the chunk in turn must agree (to the round-off of a different fusion)."""
+    a, b = _chunk(batch, measure, "samples"), _chunk(batch, measure, "steps")
+    assert bool(a[2]) and bool(b[2]) and not bool(a[3]) and not bool(b[3])
+    for x, y in zip(jax.tree.leaves(a[:2]), jax.tree.leaves(b[:2])):
+        np.testing.assert_allclose(np.asarray(x, float), np.asarray(y, float),
+                                   rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.slow  # a chunk and a step compilation (~25 s on the loaded 2-core machine)
+def test_chunk_equals_a_python_loop_over_the_step(batch):
+    """The jitted chunk's stress sums against a host loop over the bare ``step`` with
+    numpy sums of σ(θ_n) sin kθ_n (θ_n from the integer step count, docs/model.md §4)."""
+    s, system, lp, cfg = batch
+    nsteps = 25
+    out = _chunk(batch, False, "steps", nsteps)
+    stepper = overdamped(N_STEP, DT, lp)
+    step = jax.jit(stepper.step)
+    state = stepper.init(s, system)
+    k = np.arange(1, cfg.K + 1)
+    want_sin = np.zeros((B, cfg.K))
+    want_cos = np.zeros((B, cfg.K))
+    for n in range(nsteps):
+        state, aux, _ = step(state, system, ())
+        theta = 2 * np.pi * (n % N_STEP) / N_STEP
+        want_sin += np.asarray(aux.sigma)[:, None] * np.sin(k * theta)
+        want_cos += np.asarray(aux.sigma)[:, None] * np.cos(k * theta)
+    np.testing.assert_allclose(out[1].sum_sin, want_sin, rtol=1e-12, atol=1e-17)
+    np.testing.assert_allclose(out[1].sum_cos, want_cos, rtol=1e-12, atol=1e-17)
+    np.testing.assert_allclose(out[0].s, np.asarray(state.s), rtol=1e-13, atol=1e-15)
+    assert int(out[0].step) == nsteps
+
+
+def test_named_accumulators_cover_the_state_in_order():
+    fields = sum((a.fields for a in A.ACCUMULATORS), ())
+    assert fields == A.Accumulators._fields
+    one = A.init_one(N, 64, 3)
+    many = A.init(4, N, 64, 3)
+    for x, y in zip(one, many):
+        assert y.shape == (4,) + x.shape and y.dtype == x.dtype and not np.any(y)
+
+
+def test_stress_accumulator_finalizes_an_analytic_loop_to_its_moduli():
+    """σ(θ) = γ0 (G' sin θ + G'' cos θ) + γ0 G'_3 sin 3θ on the n_step phases of one
+    cycle: the rectangle rule is exact for these harmonics, so STRESS gives back G', G''
+    and the third harmonic (Eqs. 4, 5), one sample or a batch alike."""
+    g0, Gp, Gpp, G3, K = 0.02, 0.7, 0.05, 0.01, 4
+    acc1 = A.init_one(N, 8, K)
+    accb = A.init(2, N, 8, K)
+    for n in range(N_STEP):
+        th = PR.phase(n, N_STEP)
+        sig = g0 * (Gp * jnp.sin(th) + Gpp * jnp.cos(th) + G3 * jnp.sin(3 * th))
+        sk, ck = A.harmonic_weights(th, K)
+        acc1 = A.STRESS.update(acc1, sig, sk, ck, jnp.zeros(3))
+        accb = A.STRESS.update(accb, jnp.stack([sig, 2 * sig]), sk, ck, jnp.zeros((2, 3)))
+    G, Gl = A.STRESS.finalize(acc1, g0, N_STEP)
+    np.testing.assert_allclose(G, [Gp, 0, G3, 0], atol=1e-14)
+    np.testing.assert_allclose(Gl, [Gpp, 0, 0, 0], atol=1e-14)
+    Gb, _ = A.STRESS.finalize(accb, jnp.asarray([g0, g0]), N_STEP)
+    np.testing.assert_allclose(Gb, [[Gp, 0, G3, 0], [2 * Gp, 0, 2 * G3, 0]], atol=1e-14)
+
+
+def test_strain_schedule_closes_every_cycle():
+    """γ_n from the integer step count: exactly 0 at every cycle end, however long."""
+    n = np.array([0, N_STEP, 7 * N_STEP, 10**9 * N_STEP])
+    np.testing.assert_array_equal(np.asarray(PR.strain(n, N_STEP, 0.1)), 0.0)
+    np.testing.assert_allclose(PR.strain(N_STEP // 4, N_STEP, 0.1), 0.1, rtol=1e-15)
+    np.testing.assert_allclose(PR.strain_increment(3, N_STEP, 0.1),
+                               PR.strain(4, N_STEP, 0.1) - PR.strain(3, N_STEP, 0.1),
+                               rtol=1e-13)
+    np.testing.assert_allclose(PR.strain(5, N_STEP, 0.1, half=True),
+                               0.1 * np.sin(2 * np.pi * 5.5 / N_STEP), rtol=1e-14)
+
+
+def test_chunk_boundaries_include_record_phases_and_the_cycle_end():
+    ends = DR.boundaries(100, 30, True, 4)
+    assert ends == [25, 30, 50, 60, 75, 90, 100]
+    assert DR.boundaries(100, 30, False, 4) == [30, 60, 90, 100]
+    assert DR.record_offsets(100, 4).tolist() == [0, 25, 50, 75]
+
+
+def test_bad_loop_order_is_refused(batch):
+    s, system, lp, cfg = batch
+    from jamshear.checks import ParameterError
+
+    with pytest.raises(ParameterError, match="order"):
+        EN.make_chunk(N_STEP, DT, lp, cfg, False, None, "diagonal")
