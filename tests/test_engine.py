@@ -27,7 +27,7 @@ def batch():
                     jnp.ones(B), jnp.ones(B))
     lp = ListParams(1.0, 0.3, 512)
     cfg = O.make_config([0.01, 0.05, 0.1], 2 * np.pi / (N_STEP * DT), samples=B, dt=DT,
-                        cycles=2)
+                        cycles=2, integrator="euler")  # the fixed-step chunk is under test
     return s, system, lp, cfg
 
 
