@@ -77,8 +77,9 @@ def test_atol_and_integrator_refused_with_a_clear_message():
 
 
 def test_stiffness_bound_against_the_reference_spectrum(reference_packing):
-    """ρ at the start: 1.2 × the power-iteration λ_max, to be compared with the
-    independent dense-Hessian λ_max of the reference packing (5.8515 k/ζ)."""
+    """ρ at the start: RHO_SAFETY (1.1) × the power-iteration λ_max, to be compared with
+    the independent dense-Hessian λ_max of the reference packing (5.8515 k/ζ): an upper
+    bound, and no looser than the safety factor."""
     import jax.numpy as jnp
 
     from jamshear.dynamics.overdamped import ListParams, System
@@ -91,7 +92,7 @@ def test_stiffness_bound_against_the_reference_spectrum(reference_packing):
                   jnp.ones(1), jnp.ones(1))
     st = rkc.rkc(1000, 0.05, ListParams(1.0, 0.3, 1024), 1e-8).init(s0, sysm)
     rho = float(st.rho[0])
-    assert lam <= rho <= 1.2 * lam * (1 + 1e-3), (rho, lam)
+    assert lam <= rho <= rkc.RHO_SAFETY * lam * (1 + 1e-3), (rho, lam)
 
 
 # ------------------------------------------------------------------ engine invariants

@@ -18,14 +18,18 @@ the spectral radius of ∂f/∂y (that of the Hessian over ζ: ``B⁻¹ H B / ζ
 
 Error control: the embedded estimate ``e = L (12 (y_n − y_{n+1}) + 6 h (f_n + f_{n+1}))/15``
 (positions in d0), its RMS over the 2N coordinates against ``atol``; accept when
-``‖e‖ ≤ atol``, next ``h = h · clip(0.8 (atol/‖e‖)^{1/3}, 0.1, 10)``, bounded above by
+``‖e‖ ≤ atol``, next ``h = h · clip(0.8 (atol/‖e‖)^{1/3}, 0.1, 10)`` (limited after an
+accepted step by the predictive controller of rkc.f, and to no growth right after a
+rejection: Hairer & Wanner's facmax = 1; a regrown step mostly hit the same contact
+change again, and this cut the rejections at ω = 1e-4 by a third), bounded above by
 ``h_max = T / MIN_STEPS_PER_CYCLE`` (T = 2π/ω) and by the stage cap (``h ≤ ((s_max−1)² − 1)
 / (1.54 ρ)``, so ``s ≤ s_max``: the fall-back of a stiff state is a smaller step, never an
 unstable one). ``f_{n+1}`` is the next step's ``f_n`` (FSAL: s force evaluations per
 accepted step). Steps are clipped to end exactly on the chunk ends of the run (phase
 targets: cycle ends, record phases), so stroboscopic positions are exact.
 
-The stiffness bound ρ. ``ρ = 1.2 λ`` (the safety factor of Sommeijer et al.'s code), with
+The stiffness bound ρ. ``ρ = 1.1 λ`` (Sommeijer et al.'s code takes 1.2; the stages
+grow as √ρ, and 1.1 saved 2.4 % of the evaluations at ω = 1e-4), with
 λ the largest Hessian eigenvalue from a power iteration on finite differences of the
 force (``‖F(r + η v) − F(r)‖ / (η ‖v‖ ζ)``, the force is piecewise linear in r, so the
 difference is the Hessian times v up to the contacts a 1e-7 d0 move toggles): 200
@@ -34,14 +38,23 @@ iterations at the start, then 10 warm-started ones after every list rebuild and 
 them). The guard for the case the estimate is too small: an unstable mode grows
 geometrically and enters the error estimate, the step is rejected, and the power
 iteration is restarted from the error vector itself (dominated by the unstable mode) with
-ρ allowed only to grow. tests/test_rkc.py checks ρ against the dense Hessian's spectrum
-along a run, and that a run whose ρ is deliberately made 5× too small still ends within
-tolerance through this guard.
+ρ allowed only to grow. A step across a contact change (where f has a kink and the
+step's error grows as h², not h³) is the usual cause of a large rejected error here
+(99 % of the rejections at ω = 1e-4 had a contact toggle inside the step): such a step
+triggers the guard only when the step before it was rejected too. tests/test_rkc.py
+checks ρ against the dense Hessian's spectrum, and that a run whose ρ is deliberately
+made 5× too small still ends within tolerance.
 
 Pair list: a step starts with a list valid to half the skin (rebuilt otherwise, with
 the shear-aware test of :func:`jamshear.pairs.needs_rebuild`); every stage state
 ``Y_j`` is checked against the full skin, and a step that left it is rejected and
 halved, so every force evaluation sees every pair within its contact distance.
+
+Branches: the per-step branches (list rebuild, ρ probe, measured-cycle sums) take and
+return only the arrays they change; the accepted step's stress sums, state and FSAL
+evaluation are computed every step and kept with a select (they are small), rather than
+an accept/reject branch carrying the whole state (suspected of copying it; measured, the
+two forms cost the same within the noise of a loaded machine).
 
 Observables on variable steps (per accepted step from ``t_a`` to ``t_b``; docs/integrators.md):
 
@@ -79,7 +92,7 @@ Array = jnp.ndarray
 EPS = 2.0 / 13.0  # damping of the Chebyshev stability polynomial
 S_MAX = 160  # static stage cap
 MIN_STEPS_PER_CYCLE = 2000  # h ≤ T / 2000
-RHO_SAFETY = 1.2
+RHO_SAFETY = 1.1
 RHO_EVERY = 25  # accepted steps between warm power iterations
 RHO_ITERS = 10
 RHO_ITERS_COLD = 200
@@ -87,6 +100,9 @@ ETA = 1e-7  # RMS size of the finite-difference probe [d0]
 H_MIN = 1e-9  # a step below this [τ0] is a fault (reported as non-finite)
 FAC_MIN, FAC_MAX, FAC_SAFETY = 0.1, 10.0, 0.8
 GUARD_RATIO = 4.0  # rejected error / atol above which ρ is re-estimated from the error
+# the measured cycle's sums (updated in a branch of their own: most cycles skip them)
+MEASURED = ("sum_r", "sum_r_sin", "sum_r_cos", "pair_sin", "pair_cos", "toggles",
+            "prev_contact")
 
 
 def coefficients(s: int, eps: float = EPS) -> np.ndarray:
@@ -268,34 +284,45 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
             acc: A.Accumulators
             done: Array
             fault: Array
+            rejected: Array  # the last step was rejected (no growth in the next one)
 
         ev0 = evaluate(st.s, st.pairs, sys1, gamma_at(u0))
         c0 = C(st._replace(nfev=st.nfev + 1), jnp.zeros((), st.s.dtype), ev0,
                jnp.ones((), st.s.dtype), st.h, acc, jnp.asarray(nsteps <= 0),
-               jnp.asarray(False))
+               jnp.asarray(False), jnp.asarray(False))
 
         def cond(c):
             return ~(c.done | c.fault | c.st.pairs.overflow)
 
-        def rebuild(c):
+        def rebuild(ops):
             """A list valid to half the skin at the step start (per-pair sums follow
-            their pairs), the force evaluation redone with it, and ρ re-estimated."""
-            s, pairs, a = c.st.s, c.st.pairs, c.acc
-            new = lp.build(s, sys1.diameters, sys1.L, c.ev.gamma)
+            their pairs), the force evaluation redone with it. Only what it changes goes
+            through the branch (XLA:CPU copies a conditional's operands)."""
+            s, pairs, ev, per = ops
+            new = lp.build(s, sys1.diameters, sys1.L, ev.gamma)
             new = new._replace(overflow=new.overflow | pairs.overflow)
-            a = a._replace(**{f: P.carry_over(pairs, new, getattr(a, f), n,
-                                              fill=jnp.zeros((), getattr(a, f).dtype))
-                              for f in A.PER_PAIR})
-            ev = evaluate(s, new, sys1, c.ev.gamma)
-            return c._replace(st=c.st._replace(pairs=new, nfev=c.st.nfev + 1,
-                                               since=jnp.full_like(c.st.since, RHO_EVERY)),
-                              ev=ev, acc=a)
+            per = tuple(P.carry_over(pairs, new, x, n, fill=jnp.zeros((), x.dtype))
+                        for x in per)
+            return new, evaluate(s, new, sys1, ev.gamma), per
+
+        def probe(ops):
+            """ρ from RHO_ITERS warm power iterations (seed ``v``); after a guarded
+            rejection (``grow``) ρ may only grow."""
+            s, pairs, gamma, fz, v, rho_old, grow = ops
+            lam, v = power_lambda(s, pairs, sys1, gamma, fz, v, RHO_ITERS)
+            rho = jnp.maximum(RHO_SAFETY * rho_scale * lam, 1e-6)
+            return jnp.where(grow, jnp.maximum(rho, rho_old), rho), v
 
         def body(c):
-            need = P.needs_rebuild(c.st.pairs, c.st.s, sys1.L, c.ev.gamma, lp.r_cut,
-                                   0.5 * lp.skin)
-            c = jax.lax.cond(need, rebuild, lambda c: c, c)
             st = c.st
+            need = P.needs_rebuild(st.pairs, st.s, sys1.L, c.ev.gamma, lp.r_cut,
+                                   0.5 * lp.skin)
+            per = tuple(getattr(c.acc, f) for f in A.PER_PAIR)
+            pairs, ev, per = jax.lax.cond(need, rebuild, lambda o: o[1:],
+                                          (st.s, st.pairs, c.ev, per))
+            st = st._replace(pairs=pairs, nfev=st.nfev + need.astype(st.nfev.dtype),
+                             since=jnp.where(need, RHO_EVERY, st.since))
+            acc = c.acc._replace(**dict(zip(A.PER_PAIR, per)))
             rem = T - c.tau
             h1 = jnp.minimum(st.h, cap_num / st.rho)
             last = h1 >= rem
@@ -304,9 +331,9 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
             u_a, u_b = u_at(c.tau), jnp.where(last, u_end, u_at(c.tau + h))
             ns = jnp.minimum(stages_for(h, st.rho), s_max)
             co = tab[:, ns]  # (5, s_max + 1)
-            y0, f0 = st.s, c.ev.v
+            y0, f0 = st.s, ev.v
             y1 = y0 + co[2, 1] * h * f0
-            tog0 = jnp.zeros(c.ev.contact.shape, jnp.int32)
+            tog0 = jnp.zeros(ev.contact.shape, jnp.int32)
 
             def stage(j, sc):
                 ym1, ym2, prev, tog, bad = sc
@@ -321,7 +348,7 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
                 return yj, ym1, prev, tog, bad
 
             ys, _, prev, tog, bad = jax.lax.fori_loop(
-                2, ns + 1, stage, (y1, y0, c.ev.contact, tog0, jnp.asarray(False)))
+                2, ns + 1, stage, (y1, y0, ev.contact, tog0, jnp.asarray(False)))
             eb = evaluate(ys, st.pairs, sys1, gamma_at(u_b))
             tog = tog + (eb.contact != prev).astype(jnp.int32)
             bad = bad | P.needs_rebuild(st.pairs, ys, sys1.L, eb.gamma, lp.r_cut, lp.skin)
@@ -335,64 +362,69 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
             fac = FAC_SAFETY / e13
             pred = (h / c.h_prev) * (c.err_prev / jnp.maximum(err, 1e-10)) ** (1.0 / 3.0)
             fac = jnp.where(accept & (st.accepted > 0), fac * jnp.minimum(1.0, pred), fac)
+            # no growth right after a rejection (facmax = 1, Hairer & Wanner II.4): the
+            # rejections here are mostly steps across a contact change (a kink of f),
+            # and a regrown step would hit the same kink again
+            fac = jnp.where(accept & c.rejected, jnp.minimum(fac, 1.0), fac)
             fac = jnp.clip(fac, FAC_MIN, FAC_MAX)
             fac = jnp.where(bad, 0.5, jnp.where(accept, fac, jnp.minimum(fac, 1.0)))
             h_next = jnp.minimum(h * fac, h_max)
             fault = (~ok_num) | (h_next < H_MIN)
-            st = st._replace(h=h_next, nfev=st.nfev + ns)
 
-            def on_accept(c):
-                a = c.acc
-                tha, thb = phase(u_a, n_step), phase(u_b, n_step)
-                wa = wb = 0.5 * h / dt_eff
-                sa, ca = A.harmonic_weights(tha, Kh)
-                sb, cb = A.harmonic_weights(thb, Kh)
-                work = 0.5 * (c.ev.sigma + eb.sigma) * sys1.L**2 * (eb.gamma - c.ev.gamma)
-                diss = 0.5 * h * (c.ev.f2 + eb.f2) / sys1.zeta
-                a = A.update_stress_weighted(a, c.ev.sigma, sa, ca, wa)
-                a = A.update_stress_weighted(a, eb.sigma, sb, cb, wb)
-                a = a._replace(sum_diag=a.sum_diag + jnp.stack(
-                    [work, diss, jnp.zeros_like(work)]))
+            # the accepted step's sums, computed always and kept by a select on the
+            # small arrays (no branch carrying the accumulators)
+            tha, thb = phase(u_a, n_step), phase(u_b, n_step)
+            w = 0.5 * h / dt_eff
+            sa, ca = A.harmonic_weights(tha, Kh)
+            sb, cb = A.harmonic_weights(thb, Kh)
+            work = 0.5 * (ev.sigma + eb.sigma) * sys1.L**2 * (eb.gamma - ev.gamma)
+            diss = 0.5 * h * (ev.f2 + eb.f2) / sys1.zeta
+            a = A.update_stress_weighted(acc, ev.sigma, sa, ca, w)
+            a = A.update_stress_weighted(a, eb.sigma, sb, cb, w)
+            a = a._replace(sum_diag=a.sum_diag + jnp.stack([work, diss, jnp.zeros_like(work)]))
+            acc = acc._replace(**{f: jnp.where(accept, getattr(a, f), getattr(acc, f))
+                                  for f in ("sum_sin", "sum_cos", "sum_diag")})
 
-                def measured(a):  # the measured cycle's trajectory, pair and contact sums
-                    a = A.update_trajectory_weighted(a, sys1.L * y0, sa, ca, wa)
-                    a = A.update_trajectory_weighted(a, sys1.L * ys, sb, cb, wb)
-                    a = A.update_pair_stress(a, wa * c.ev.psig, sa[0], ca[0])
-                    a = A.update_pair_stress(a, wb * eb.psig, sb[0], cb[0])
-                    return a._replace(toggles=a.toggles + tog, prev_contact=eb.contact)
+            def measured(sub):  # the measured cycle's trajectory, pair and contact sums
+                a = acc._replace(**dict(zip(MEASURED, sub)))
+                a = A.update_trajectory_weighted(a, sys1.L * y0, sa, ca, w)
+                a = A.update_trajectory_weighted(a, sys1.L * ys, sb, cb, w)
+                a = A.update_pair_stress(a, w * ev.psig, sa[0], ca[0])
+                a = A.update_pair_stress(a, w * eb.psig, sb[0], cb[0])
+                a = a._replace(toggles=a.toggles + tog, prev_contact=eb.contact)
+                return tuple(getattr(a, f) for f in MEASURED)
 
-                if isinstance(measure, bool):
-                    a = measured(a) if measure else a
-                else:  # traced: one compilation serves both kinds of cycle
-                    a = jax.lax.cond(measure, measured, lambda a: a, a)
-                s2 = st._replace(s=ys, since=st.since + 1, accepted=st.accepted + 1,
-                                 max_stages=jnp.maximum(st.max_stages, ns))
-                return c._replace(st=s2, tau=tau_b, ev=eb, err_prev=jnp.maximum(err, 1e-10),
-                                  h_prev=h, acc=a, done=last), st.v, jnp.asarray(False)
+            if not (isinstance(measure, bool) and not measure):
+                sub = tuple(getattr(acc, f) for f in MEASURED)
+                pred = accept if isinstance(measure, bool) else accept & measure
+                sub = jax.lax.cond(pred, measured, lambda x: x, sub)
+                acc = acc._replace(**dict(zip(MEASURED, sub)))
 
-            def on_reject(c):
-                s2 = st._replace(rejected=st.rejected + 1)
-                # an error far above the tolerance: possibly an unstable mode (ρ too
-                # small); restart the power iteration from the error vector, which
-                # that mode dominates, and let ρ only grow
-                guard = rho_guard & (err > GUARD_RATIO)
-                v = jnp.where(guard, evec, st.v)
-                return c._replace(st=s2._replace(since=jnp.where(guard, RHO_EVERY, st.since))
-                                  ), v, guard
-
-            c, v_seed, grow = jax.lax.cond(accept, on_accept, on_reject, c)
-
-            def probe(c):
-                s2 = c.st
-                lam, v = power_lambda(s2.s, s2.pairs, sys1, c.ev.gamma, c.ev.fz, v_seed,
-                                      RHO_ITERS)
-                rho = jnp.maximum(RHO_SAFETY * rho_scale * lam, 1e-6)
-                rho = jnp.where(grow, jnp.maximum(rho, s2.rho), rho)
-                return c._replace(st=s2._replace(rho=rho, v=v, since=jnp.zeros_like(s2.since),
-                                                 nfev=s2.nfev + RHO_ITERS))
-
-            c = jax.lax.cond(c.st.since >= RHO_EVERY, probe, lambda c: c, c)
-            return c._replace(fault=c.fault | fault)
+            # an error far above the tolerance: possibly an unstable mode (ρ too small);
+            # restart the power iteration from the error vector, which that mode
+            # dominates, and let ρ only grow. A step across a contact change (a kink of
+            # f: the error of the step ∝ h²) explains one such rejection, not two in a
+            # row, so the guard waits for the second there (it cost 10 evaluations after
+            # each of ~70 % of the rejections, 17 % of all evaluations at ω = 1e-4)
+            toggled = jnp.any(tog != 0)
+            grow = ~accept & rho_guard & (err > GUARD_RATIO) & (~toggled | c.rejected)
+            since = jnp.where(accept, st.since + 1, jnp.where(grow, RHO_EVERY, st.since))
+            v_seed = jnp.where(grow, evec, st.v)
+            do_probe = since >= RHO_EVERY
+            s_new = jnp.where(accept, ys, y0)
+            ev = jax.tree.map(lambda b, a_: jnp.where(accept, b, a_), eb, ev)
+            rho, v = jax.lax.cond(do_probe, probe, lambda o: (o[5], o[4]),
+                                  (s_new, st.pairs, ev.gamma, ev.fz, v_seed, st.rho, grow))
+            st = st._replace(
+                s=s_new, h=h_next, rho=rho, v=v,
+                since=jnp.where(do_probe, 0, since).astype(st.since.dtype),
+                nfev=st.nfev + ns + jnp.where(do_probe, RHO_ITERS, 0),
+                accepted=st.accepted + accept, rejected=st.rejected + ~accept,
+                max_stages=jnp.where(accept, jnp.maximum(st.max_stages, ns), st.max_stages))
+            return c._replace(st=st, tau=jnp.where(accept, tau_b, c.tau), ev=ev,
+                              err_prev=jnp.where(accept, jnp.maximum(err, 1e-10), c.err_prev),
+                              h_prev=jnp.where(accept, h, c.h_prev), acc=acc,
+                              done=accept & last, fault=c.fault | fault, rejected=~accept)
 
         c = jax.lax.while_loop(cond, body, c0)
         out = c.st._replace(step=st.step + nsteps)
