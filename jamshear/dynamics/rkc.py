@@ -296,8 +296,8 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
 
         def rebuild(ops):
             """A list valid to half the skin at the step start (per-pair sums follow
-            their pairs), the force evaluation redone with it. Only what it changes goes
-            through the branch (XLA:CPU copies a conditional's operands)."""
+            their pairs), the force evaluation redone with it; only what it changes goes
+            through the branch."""
             s, pairs, ev, per = ops
             new = lp.build(s, sys1.diameters, sys1.L, ev.gamma)
             new = new._replace(overflow=new.overflow | pairs.overflow)
@@ -381,7 +381,8 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
             diss = 0.5 * h * (ev.f2 + eb.f2) / sys1.zeta
             a = A.update_stress_weighted(acc, ev.sigma, sa, ca, w)
             a = A.update_stress_weighted(a, eb.sigma, sb, cb, w)
-            a = a._replace(sum_diag=a.sum_diag + jnp.stack([work, diss, jnp.zeros_like(work)]))
+            a = a._replace(sum_diag=a.sum_diag
+                           + jnp.stack([work, diss, jnp.zeros_like(work)]))
             acc = acc._replace(**{f: jnp.where(accept, getattr(a, f), getattr(acc, f))
                                   for f in ("sum_sin", "sum_cos", "sum_diag")})
 
@@ -396,8 +397,8 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
 
             if not (isinstance(measure, bool) and not measure):
                 sub = tuple(getattr(acc, f) for f in MEASURED)
-                pred = accept if isinstance(measure, bool) else accept & measure
-                sub = jax.lax.cond(pred, measured, lambda x: x, sub)
+                keep = accept if isinstance(measure, bool) else accept & measure
+                sub = jax.lax.cond(keep, measured, lambda x: x, sub)
                 acc = acc._replace(**dict(zip(MEASURED, sub)))
 
             # an error far above the tolerance: possibly an unstable mode (ρ too small);
@@ -422,9 +423,11 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
                 accepted=st.accepted + accept, rejected=st.rejected + ~accept,
                 max_stages=jnp.where(accept, jnp.maximum(st.max_stages, ns), st.max_stages))
             return c._replace(st=st, tau=jnp.where(accept, tau_b, c.tau), ev=ev,
-                              err_prev=jnp.where(accept, jnp.maximum(err, 1e-10), c.err_prev),
+                              err_prev=jnp.where(accept, jnp.maximum(err, 1e-10),
+                                                 c.err_prev),
                               h_prev=jnp.where(accept, h, c.h_prev), acc=acc,
-                              done=accept & last, fault=c.fault | fault, rejected=~accept)
+                              done=accept & last, fault=c.fault | fault,
+                              rejected=~accept)
 
         c = jax.lax.while_loop(cond, body, c0)
         out = c.st._replace(step=st.step + nsteps)
