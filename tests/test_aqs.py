@@ -89,23 +89,32 @@ def test_batched_equals_single(small, reference_packing):
                                rtol=0, atol=1e-12)
 
 
-def test_loss_modulus_vanishes_without_hysteresis(reference_packing):
-    """G'' → 0 as γ0 → 0 at fixed samples; it appears with hysteretic (jumping) loops.
-
-    Measured (M = 64, ftol = 1e-12, cycles 3 and 4 alike): γ0 = 2e-2: G'' = 0.0031, G' = 0.0532,
-    N_cc = 198, period-1 absorbing; γ0 = 1e-4, 1e-5: |G''| ≲ 1e-8 (minimisation noise
-    ∝ ftol/γ0). (γ0 = 1e-2 at M = 64 settles into a *reversible* loop, G'' ≈ −2e-11
-    with N_cc = 37; at M = 128 into a hysteretic one, G'' = 0.0116: see the slow test.)
-    """
-    g0 = np.array([2e-2, 1e-4, 1e-5])
-    res = aqs.run_aqs(_packings(reference_packing, 3), g0, 3, steps_per_cycle=64, ftol=FTOL)
+def test_loss_modulus_vanishes_without_hysteresis(small):
+    """G'' → 0 as γ0 → 0: γ0 = 1e-5, 1e-4 on the reference packing (the reversible loops of
+    `small`). Measured |G''/G'| = 7e-7, 5e-8 (M = 16; ≲ 2e-7 at M = 64: minimisation noise
+    ∝ ftol/γ0); the hysteretic loop of γ0 = 2e-2 (next test) has 6e-2."""
+    _, res = small
     d = res.data
-    gs, gl = d["G_storage"], d["G_loss"]
-    assert gl[0] > 0.02 * gs[0] and d["N_cc"][0] > 0
-    assert np.all(np.abs(gl[1:]) < 1e-5 * gs[1:])
-    # loop area (trapezoid over the polygon) = π γ0² G'' L² (spectral projection)
+    assert np.all(np.abs(d["G_loss"]) < 1e-5 * d["G_storage"])
+
+
+def test_loss_modulus_appears_with_hysteresis(reference_packing):
+    """G'' > 0 with hysteretic (jumping) loops, and the loop area is the dissipation.
+
+    Measured (M = 64, ftol = 1e-12, cycles 3 and 4 alike; the same with γ0 = 1e-4, 1e-5 in
+    the batch): γ0 = 2e-2: G'' = 0.0031, G' = 0.0532, N_cc = 198, period-1 absorbing.
+    (γ0 = 1e-2 at M = 64 settles into a *reversible* loop, G'' ≈ −2e-11 with N_cc = 37; at
+    M = 128 into a hysteretic one, G'' = 0.0116: see the slow test.)
+    """
+    g0 = 2e-2
+    res = aqs.run_aqs(_packings(reference_packing, 1), [g0], 3, steps_per_cycle=64, ftol=FTOL)
+    d = res.data
+    gs, gl = d["G_storage"][0], d["G_loss"][0]
+    assert gl > 0.02 * gs and d["N_cc"][0] > 0
+    # loop area (trapezoid over the polygon) = π γ0² G'' L² (spectral projection);
+    # measured ratio 0.9984
     L = reference_packing["L"]
-    np.testing.assert_allclose(d["aqs/dissipated"][0, -1], np.pi * g0[0] ** 2 * gl[0] * L**2,
+    np.testing.assert_allclose(d["aqs/dissipated"][0, -1], np.pi * g0**2 * gl * L**2,
                                rtol=2e-2)
 
 
