@@ -94,27 +94,28 @@ def test_two_processes_on_localhost_equal_one_process(one_process):
 
 def test_run_on_two_host_devices_equals_one_device(tmp_path, one_process):
     """The same `jamshear run` command with 2 XLA host devices (batch of 3 padded to 4 and
-    sharded) gives the 1-device numbers (bit-identical here; the issue asks ≤ 1e-10)."""
+    sharded) gives the 1-device numbers (bit-identical here; the issue asks ≤ 1e-10).
+    The 1-device run is this process's own (JAX's single CPU device here, as in
+    test_cpu_devices_refused_once_jax_runs_with_another_count; its programs are compiled
+    already by the sweep of `one_process`); 2 devices need a fresh process."""
     pk = one_process / "one" / "packings" / "phi_0.8700.h5"
+    argv = ["run", str(pk), "--gamma0", "0.02", "--omega", "0.5", "--cycles", "2",
+            "--record-phases", "16", "--quiet", "--integrator", "euler", "--out"]
     script = textwrap.dedent(f"""
         import sys
         from jamshear.cli import main
-        sys.exit(main(sys.argv[2:] + ["run", {str(pk)!r}, "--gamma0", "0.02", "--omega", "0.5",
-                       "--cycles", "2", "--record-phases", "16", "--quiet",
-                       "--integrator", "euler",
-                       "--out", sys.argv[1]]))
+        sys.exit(main(sys.argv[2:] + {argv!r} + [sys.argv[1]]))
     """)
-    outs = {}
+    outs = {1: tmp_path / "dev1.h5", 2: tmp_path / "dev2.h5"}
+    assert main(argv + [str(outs[1])]) == 0
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
-    for n_dev in (1, 2):  # 2 devices through the command line's own --cpu-devices
-        out = tmp_path / f"dev{n_dev}.h5"
-        opt = ["--cpu-devices", "2"] if n_dev == 2 else []
-        r = subprocess.run([sys.executable, "-c", script, str(out)] + opt, env=env,
-                           capture_output=True, text=True, timeout=600)
-        assert r.returncode == 0, r.stderr
-        outs[n_dev] = out
-    with h5py.File(outs[2]) as f:
-        assert f.attrs["devices"] == 2
+    # 2 devices through the command line's own --cpu-devices
+    r = subprocess.run([sys.executable, "-c", script, str(outs[2]), "--cpu-devices", "2"],
+                       env=env, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    for n_dev, out in outs.items():
+        with h5py.File(out) as f:
+            assert f.attrs["devices"] == n_dev
     with h5py.File(outs[1]) as a, h5py.File(outs[2]) as b:
         for k in ("G_storage", "G_loss", "G_storage_n", "G_loss_n"):
             np.testing.assert_allclose(b[k][()], a[k][()], rtol=1e-10, atol=0)
