@@ -2,6 +2,7 @@
 cache settings, γ0 series, GSD frames, log lines, one writer per output, provenance."""
 
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -24,11 +25,10 @@ RUN = ["--omega", "0.5", "--cycles", "2", "--record-phases", "8", "--chunk-steps
 
 
 @pytest.fixture(scope="module")
-def packings(tmp_path_factory):
-    path = tmp_path_factory.mktemp("pk") / "pk.h5"
-    assert cli.main(["prepare", "--n", "32", "--phi", "0.87", "--samples", "2", "--seed", "3",
-                     "--out", str(path), "--quiet"]) == 0
-    return path
+def packings(packings_n32_file, tmp_path_factory):
+    """`jamshear prepare --n 32 --phi 0.87 --samples 2 --seed 3` (prepared once per session:
+    tests/conftest.py), this module's copy."""
+    return Path(shutil.copy2(packings_n32_file, tmp_path_factory.mktemp("pk") / "pk.h5"))
 
 
 # ------------------------------------------------------------------ options and settings
@@ -114,6 +114,7 @@ def test_in_process_call_after_jax_started_runs_on_its_devices(capsys, monkeypat
     import jax
 
     jax.devices()
+    monkeypatch.delenv("JAMSHEAR_CACHE_DIR", raising=False)  # tests/conftest.py sets it
     args = cli.build_parser().parse_args(RUN_ARGV)
     flags = os.environ.get("XLA_FLAGS")
     assert cli.apply_process_settings(args, program=False) == {}

@@ -15,6 +15,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import h5py
 import jax.numpy as jnp
@@ -68,11 +69,10 @@ def _no_leftovers(*paths):
 
 
 @pytest.fixture(scope="module")
-def packings(tmp_path_factory):
-    path = tmp_path_factory.mktemp("pk") / "pk.h5"
-    assert cli.main(["prepare", "--n", "32", "--phi", "0.87", "--samples", "2", "--seed", "3",
-                     "--out", str(path), "--quiet"]) == 0
-    return path
+def packings(packings_n32_file, tmp_path_factory):
+    """`jamshear prepare --n 32 --phi 0.87 --samples 2 --seed 3` (prepared once per session:
+    tests/conftest.py), this module's copy."""
+    return Path(shutil.copy2(packings_n32_file, tmp_path_factory.mktemp("pk") / "pk.h5"))
 
 
 @pytest.fixture(scope="module")
