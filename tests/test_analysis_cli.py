@@ -43,9 +43,12 @@ def synthetic_run(path, packing, gamma0, omega, plastic, seed):
 
 @pytest.fixture
 def runs(tmp_path, reference_packing):
+    """Two run files of 3 samples each (one shape: `jamshear analyze` compiles its programs
+    for the first and reuses them for the second)."""
     a = synthetic_run(tmp_path / "a.h5", reference_packing, [0.01, 0.01, 0.02], 1e-2,
                       [False, False, True], 0)
-    b = synthetic_run(tmp_path / "b.h5", reference_packing, [0.01, 0.02], 1e-2, [False, True], 1)
+    b = synthetic_run(tmp_path / "b.h5", reference_packing, [0.01, 0.02, 0.02], 1e-2,
+                      [False, True, True], 1)
     return tmp_path, a, b
 
 
@@ -55,7 +58,7 @@ def test_analyze_merges_groups_and_writes_next_to_the_input(runs, capsys, refere
     assert cli.main(["analyze", str(tmp / "a.h5"), str(tmp / "b.h5"), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     g = {r["gamma0"]: r for r in out["groups"]}
-    assert set(g) == {0.01, 0.02} and g[0.01]["samples"] == 3 and g[0.02]["samples"] == 2
+    assert set(g) == {0.01, 0.02} and g[0.01]["samples"] == 3 and g[0.02]["samples"] == 3
     gs = np.array([a["G_storage"][0], a["G_storage"][1], b["G_storage"][0]])
     assert abs(g[0.01]["G_storage"] - gs.mean()) < 1e-14
     assert abs(g[0.01]["G_storage_se"] - gs.std(ddof=1) / np.sqrt(3)) < 1e-14
@@ -124,7 +127,7 @@ def test_library_call_equals_the_cli(runs, capsys):
     assert cli.main(["analyze", str(tmp / "a.h5"), str(tmp / "b.h5"), "--no-write"]) == 0
     assert capsys.readouterr().out.strip() == res.table().strip()
     g = {r["gamma0"]: r for r in res.groups}
-    # binomial standard error sqrt(p(1-p)/(n-1)): 3 of 3 absorbing at 0.01 → 0, 0 of 2 at 0.02 → 0
+    # binomial standard error sqrt(p(1-p)/(n-1)): 3 of 3 absorbing at 0.01 → 0, 0 of 3 at 0.02 → 0
     assert g[0.01]["fraction_absorbing_se"] == 0.0 and g[0.02]["fraction_absorbing_se"] == 0.0
     mixed = jamshear.analyze(tmp / "a.h5", d_c=1e-3 * 1.5)  # 0.02: plastic sample absorbs
     assert {r["gamma0"]: r["fraction_absorbing"] for r in mixed.groups} == {0.01: 1.0, 0.02: 1.0}

@@ -87,7 +87,7 @@ def test_public_names_are_objects_and_never_modules():
 def test_readme_example_runs_and_returns_a_typed_result(readme):
     res, report = readme["res"], readme["report"]
     assert isinstance(res, jamshear.RunResult)
-    S, N, K = 4, 64, res.K
+    S, N, K = 4, readme["pk"].positions.shape[1], res.K  # 4 samples of the README's disks
     assert res.G_storage.shape == (S,) and res.fourier_a.shape == (S, K, N, 2)
     assert res.G_storage_n_cycle.shape == (S, 2, K)
     # the last-cycle moduli are the first harmonic of the last cycle's record
@@ -127,7 +127,7 @@ def test_every_dataset_of_run_and_packing_files_has_units(readme, tmp_path):
     pk, stats = readme["pk"], readme["stats"]
     jamshear.write_packings(tmp_path / "pk.h5", pk,
                             {"pressure": stats.pressure, "z": stats.z, "energy": stats.energy},
-                            {"N": 64})
+                            {"N": pk.positions.shape[1]})
     for path, kind in ((readme["out"] / "run.h5", "run"), (tmp_path / "pk.h5", "packings")):
         known = schema.by_name(kind)
         names = []
