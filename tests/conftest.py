@@ -34,7 +34,7 @@ def _dist_given(config) -> bool:
 
 
 def pytest_configure(config):
-    # `pytest -n 2` (README, .ci/run) implies xdist's --dist load, which hands the tests of
+    # `pytest -n 2` (README, .ci/run) implies xdist's --dist load, which may give the tests of
     # one module to both workers: each then builds the module's fixtures (the README run
     # of test_api, the runs of test_run, test_faults, test_cli_run, ...) and compiles
     # its programs. One module, one worker (--dist loadfile), unless --dist is given.
