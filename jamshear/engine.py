@@ -139,7 +139,12 @@ def chunk_stepper(n_step: int, dt_eff: float, lp: ListParams, config) -> ChunkSt
     st = stepper_for(config)(n_step, dt_eff, lp, config)
     if hasattr(st, "advance"):  # adaptive: advances one sample to a phase target itself
         return ChunkStepper(st.init, st.advance, True)
-    return fixed_step(st, n_step)
+    return _fixed_step_cached(st, int(n_step))
+
+
+# the stepper factories cache their Steppers, so equal runs get the equal ChunkStepper
+# that the compiled chunks below are keyed on
+_fixed_step_cached = functools.lru_cache(maxsize=16)(lambda st, n: fixed_step(st, n))
 
 
 def default_order(mesh=None) -> str:
@@ -239,6 +244,15 @@ def make_chunk(n_step: int, dt_eff: float, lp: ListParams, config, measure: bool
         f = _jit_measure_traced(cs)
         return lambda state, acc, system, nsteps: f(state, acc, system, nsteps,
                                                     jnp.asarray(measure))
+    return _jit_chunk(cs, order, mesh, bool(measure))
+
+
+@functools.lru_cache(maxsize=32)
+def _jit_chunk(cs: ChunkStepper, order: str, mesh, measure: bool):
+    """The jitted (or sharded) chunk, one per (stepper, order, mesh, measure): a second
+    run of the same schedule, list size and batch shape in a process (a notebook cell run
+    again, a sweep's next point) reuses the compiled program instead of compiling it
+    again (jit keys its cache on the function object)."""
     chunk = _chunk_fn(cs, order, mesh, measure)
     if mesh is None:
         return jax.jit(chunk)

@@ -13,6 +13,7 @@ wrapped: ``L s`` is the unwrapped non-affine trajectory.
 
 from __future__ import annotations
 
+import functools
 import math
 from functools import partial
 from typing import Callable, NamedTuple
@@ -168,10 +169,17 @@ def overdamped(n_step: int, dt_eff: float, lp: ListParams) -> Stepper:
     return Stepper(init, step)
 
 
-def from_config(n_step: int, dt_eff: float, lp: ListParams, config) -> Stepper:
-    """Factory used by :func:`jamshear.oscillatory.run` (``config`` is a ``RunConfig``)."""
-    del config  # ζ and k travel per sample in System
+@functools.lru_cache(maxsize=16)
+def _cached(n_step: int, dt_eff: float, lp: ListParams) -> Stepper:
     return overdamped(n_step, dt_eff, lp)
+
+
+def from_config(n_step: int, dt_eff: float, lp: ListParams, config) -> Stepper:
+    """Factory used by :func:`jamshear.oscillatory.run` (``config`` is a ``RunConfig``).
+    One :class:`Stepper` per (schedule, list parameters): the engine keys its compiled
+    chunks on it, so a second run of the same shapes is not compiled again."""
+    del config  # ζ and k travel per sample in System
+    return _cached(int(n_step), float(dt_eff), lp)
 
 
 @partial(jax.jit, static_argnames="iters")

@@ -40,6 +40,7 @@ returned in ``diag``: work ``L² σ_n γ̇_n Δt``, dissipation ``Δt η Σ (v�
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
@@ -190,4 +191,10 @@ def from_config(n_step: int, dt_eff: float, lp: ListParams, config) -> Stepper:
     mass/eta fields yet; ``config.zeta`` is unused by this dynamics)."""
     mass = float(getattr(config, "mass", 1.0))
     eta = getattr(config, "eta", None)
+    return _cached(int(n_step), float(dt_eff), lp, mass, None if eta is None else float(eta))
+
+
+@functools.lru_cache(maxsize=16)
+def _cached(n_step, dt_eff, lp, mass, eta) -> Stepper:
+    """One :class:`Stepper` per parameters (the engine keys its compiled chunks on it)."""
     return underdamped(n_step, dt_eff, lp, mass=mass, eta=eta)
