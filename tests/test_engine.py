@@ -131,3 +131,23 @@ def test_bad_loop_order_is_refused(batch):
 
     with pytest.raises(ParameterError, match="order"):
         EN.make_chunk(N_STEP, DT, lp, cfg, False, None, "diagonal")
+
+
+def test_equal_runs_share_one_compiled_chunk(batch):
+    """A second chunk of the same schedule, list size and batch shape (a notebook cell run
+    again, the next run of a sweep) is the same jitted program, called with new arrays
+    without compiling again; another measure flag or order is another program."""
+    s, system, lp, cfg = batch
+    cfg2 = O.make_config([0.02, 0.05, 0.1], 2 * np.pi / (N_STEP * DT), samples=B, dt=DT,
+                         cycles=2, integrator="euler")  # other γ0: per-sample arguments
+    c1 = EN.make_chunk(N_STEP, DT, lp, cfg, False, None, "steps")
+    c2 = EN.make_chunk(N_STEP, DT, lp, cfg2, False, None, "steps")
+    assert c2 is c1
+    assert EN.make_chunk(N_STEP, DT, lp, cfg, True, None, "steps") is not c1
+    assert EN.make_chunk(N_STEP, DT, lp, cfg, False, None, "samples") is not c1
+    for g0, shift in ((system.gamma0, 0.0), (system.gamma0 * 2, 0.1)):
+        sys_ = system._replace(gamma0=g0)
+        state = overdamped(N_STEP, DT, lp).init(jnp.mod(s + shift, 1.0), sys_)
+        acc = A.init(B, N, lp.capacity, cfg.K)
+        jax.block_until_ready(c1(state, acc, sys_, 7))
+    assert c1._cache_size() == 1
