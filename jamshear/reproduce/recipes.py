@@ -142,8 +142,8 @@ RECIPES = {
                     (0.01, 0.02, 0.03, 0.04, 0.05, 0.08), phi_j="packing",
                     underdamped_gamma0=(1e-3, 0.01, 0.02, 0.04), integrator="euler"),
     # medium: the paper's N and ω on one CPU core in a few hours (docs/reproduce.md):
-    # RKC for every overdamped run (9–34× fewer force evaluations than Euler at
-    # ω = 1e-4…1e-5, docs/integrators.md), the underdamped leapfrog at N = 256
+    # RKC for every overdamped run (12–17× and 41–85× fewer force evaluations than
+    # Euler at ω = 1e-4 and 1e-5, docs/integrators.md), the underdamped leapfrog at N = 256
     "medium": Recipe("medium", 1000, 4, 1e-4, (1e-3, 0.01, 0.02, 0.05), 10,
                      (1e-3, 1e-4, 1e-5), (1e-3, 1e-2, 2e-2), (10, 10, 4),
                      0, 0, 0, (), phi_j="packing", aqs_steps=(64, 128, 256),
