@@ -144,7 +144,7 @@ def chunk_stepper(n_step: int, dt_eff: float, lp: ListParams, config) -> ChunkSt
 
 # the stepper factories cache their Steppers, so equal runs get the equal ChunkStepper
 # that the compiled chunks below are keyed on
-_fixed_step_cached = functools.lru_cache(maxsize=16)(lambda st, n: fixed_step(st, n))
+_fixed_step_cached = functools.lru_cache(maxsize=16)(fixed_step)
 
 
 def default_order(mesh=None) -> str:

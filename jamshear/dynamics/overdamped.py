@@ -13,9 +13,8 @@ wrapped: ``L s`` is the unwrapped non-affine trajectory.
 
 from __future__ import annotations
 
-import functools
 import math
-from functools import partial
+from functools import lru_cache, partial
 from typing import Callable, NamedTuple
 
 import jax
@@ -169,7 +168,7 @@ def overdamped(n_step: int, dt_eff: float, lp: ListParams) -> Stepper:
     return Stepper(init, step)
 
 
-@functools.lru_cache(maxsize=16)
+@lru_cache(maxsize=16)
 def _cached(n_step: int, dt_eff: float, lp: ListParams) -> Stepper:
     return overdamped(n_step, dt_eff, lp)
 
