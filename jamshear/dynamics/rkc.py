@@ -100,9 +100,10 @@ ETA = 1e-7  # RMS size of the finite-difference probe [d0]
 H_MIN = 1e-9  # a step below this [τ0] is a fault (reported as non-finite)
 FAC_MIN, FAC_MAX, FAC_SAFETY = 0.1, 10.0, 0.8
 GUARD_RATIO = 4.0  # rejected error / atol above which ρ is re-estimated from the error
-# the measured cycle's sums (updated in a branch of their own: most cycles skip them)
-MEASURED = ("sum_r", "sum_r_sin", "sum_r_cos", "pair_sin", "pair_cos", "toggles",
-            "prev_contact")
+# the measured cycle's sums (updated in a branch of their own: most cycles skip them):
+# the fields of the positions, contacts and pair-stress accumulators, less r̃_start
+MEASURED = tuple(f for a in (A.POSITIONS, A.CONTACTS, A.PAIR_STRESS) for f in a.fields
+                 if f != "r_start")
 
 
 def coefficients(s: int, eps: float = EPS) -> np.ndarray:
