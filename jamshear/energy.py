@@ -14,9 +14,12 @@ Signs. ``σ = (1/L²) Σ_{i<j} x_ij y_ij U'(r_ij)/r_ij`` (paper Eq. 6) equals
 
 from __future__ import annotations
 
+import math
+
 import jax
 import jax.numpy as jnp
 
+from jamshear import batching
 from jamshear.pairs import PairList
 from jamshear.space import minimum_image
 
@@ -37,11 +40,8 @@ def scatter_add(values, idx, n: int):
     d = values.shape[-1]
     if not batch:
         return jnp.zeros((n, d), values.dtype).at[idx].add(values)
-    nb = 1
-    for b in batch:
-        nb *= b
-    offs = (jnp.arange(nb, dtype=idx.dtype) * n).reshape(batch + (1,))
-    flat = (idx + offs).reshape(-1)
+    nb = math.prod(batch)
+    flat = batching.offset_indices(idx.reshape(nb, -1), n)
     out = jnp.zeros((nb * n, d), values.dtype).at[flat].add(values.reshape(-1, d))
     return out.reshape(batch + (n, d))
 
@@ -89,6 +89,25 @@ def forces(s, pairs: PairList, L, gamma, k=1.0) -> Array:
     fij = (-du / r)[..., None] * dr  # force on i from j
     n = s.shape[-2]
     return scatter_add(fij, pairs.i, n) - scatter_add(fij, pairs.j, n)
+
+
+def pair_pass(s, pairs: PairList, L, gamma, k=1.0):
+    """Forces, stress and contacts in one pass over the pairs: the plain reference path
+    (differentiable; the steppers use the equal but faster
+    :func:`jamshear.dynamics.kernels.pair_pass_complex`, checked against this one in
+    tests/test_kernels.py).
+
+    ``F_i = Σ_j k (d_ij − r_ij) r̂_ij`` as :func:`forces`, ``σ = (1/L²) Σ_{i<j} x_ij y_ij
+    U'(r_ij)/r_ij`` as :func:`shear_stress` (Eq. 6). Returns ``(F (..., N, 2)`` lab-frame
+    forces [k d0], ``σ (...)`` [k], ``contact (..., P)`` bool``)``.
+    """
+    dr, r, du, _, contact = pair_terms(s, pairs, L, gamma, k)
+    coef = -du / r
+    fij = coef[..., None] * dr  # force on i from j
+    n = s.shape[-2]
+    force = scatter_add(fij, pairs.i, n) - scatter_add(fij, pairs.j, n)
+    sigma = -jnp.sum(dr[..., 0] * dr[..., 1] * coef, axis=-1) / jnp.asarray(L) ** 2
+    return force, sigma, contact
 
 
 def fractional_velocity(force, L, gamma, zeta=1.0):

@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import functools
 import importlib
-import os
 from typing import Callable, NamedTuple
 
 import jax
@@ -38,6 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jamshear import accumulate as A
+from jamshear import batching
 from jamshear import energy as E
 from jamshear import pairs as P
 from jamshear import protocol as PR
@@ -147,36 +147,16 @@ def chunk_stepper(n_step: int, dt_eff: float, lp: ListParams, config) -> ChunkSt
 _fixed_step_cached = functools.lru_cache(maxsize=16)(fixed_step)
 
 
-def default_order(mesh=None) -> str:
-    """``"samples"`` on CPU devices pinned to one thread (``intra_op_parallelism_threads=1``
-    in ``XLA_FLAGS``), else ``"steps"`` (see :func:`make_chunk`)."""
-    platform = mesh.devices.flat[0].platform if mesh is not None else jax.default_backend()
-    one_thread = "intra_op_parallelism_threads=1" in os.environ.get("XLA_FLAGS", "")
-    return "samples" if platform == "cpu" and one_thread else "steps"
-
-
 def map_samples(advance, state, acc, system: System, nsteps, measure, keep_axis: bool):
-    """``advance`` applied to each sample in turn (``lax.map``). Leaves without a sample
-    axis (the global step count) are shared, not mapped; ``keep_axis``: each sample is
-    passed with a batch axis of length 1 (fixed-step steppers)."""
-    leaves, tree = jax.tree.flatten((state, acc, system))
-    batched = [jnp.ndim(x) > 0 for x in leaves]
-
-    def one(xs):
-        it = iter(xs)
-        full = [(next(it)[None] if keep_axis else next(it)) if b else x
-                for x, b in zip(leaves, batched)]
-        st, ac, sy = jax.tree.unflatten(tree, full)
+    """``advance`` applied to each sample in turn (:func:`jamshear.batching.map_samples`);
+    ``keep_axis``: each sample is passed with a batch axis of length 1 (fixed-step
+    steppers)."""
+    def one(tree):
+        st, ac, sy = tree
         st, ac, fault = advance(st, ac, sy, nsteps, measure)
-        out = jax.tree.leaves((st, ac))
-        if keep_axis:
-            out = [x[0] if jnp.ndim(x) > 0 else x for x in out]
-        return out, fault
+        return (st, ac), fault
 
-    out, fault = jax.lax.map(one, [x for x, b in zip(leaves, batched) if b])
-    n_out = len(jax.tree.leaves((state, acc)))
-    out = [x if b else x[0] for x, b in zip(out, batched[:n_out])]
-    state, acc = jax.tree.unflatten(jax.tree.structure((state, acc)), out)
+    (state, acc), fault = batching.map_samples(one, (state, acc, system), keep_axis)
     return state, acc, fault
 
 
@@ -229,7 +209,7 @@ def make_chunk(n_step: int, dt_eff: float, lp: ListParams, config, measure: bool
         takes 34.3 instead of 42.9 µs per sample-step; with XLA's default multi-threaded
         CPU device ``"steps"`` is faster (35.8 vs 53.0: the thread pool works across the
         batch), as on a GPU (``benchmarks/bench_ensemble.py --order``). Default:
-        :func:`default_order`. Adaptive steppers always run sample by sample, and
+        :func:`jamshear.batching.default_order`. Adaptive steppers always run sample by sample, and
         ``finite`` is false also when a sample's step size collapsed.
     ``state``/``acc``: the stepper's state and :class:`~jamshear.accumulate.Accumulators`
     with a leading sample axis S; ``nsteps``: grid steps of Δt_eff (for an adaptive
@@ -237,7 +217,7 @@ def make_chunk(n_step: int, dt_eff: float, lp: ListParams, config, measure: bool
     """
     cs = chunk_stepper(n_step, dt_eff, lp, config)
     if order is None:
-        order = default_order(mesh)
+        order = batching.default_order(mesh)
     if order not in ORDERS:
         raise ParameterError(f"order={order!r} is not one of {list(ORDERS)}")
     if cs.per_sample and mesh is None:

@@ -48,7 +48,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jamshear import cells
+from jamshear import batching, cells
 from jamshear.space import minimum_image_xy
 
 
@@ -184,18 +184,7 @@ def build_fn(s, diameters, L, gamma, r_list: float, capacity: int,
     def one(args):
         return _build_one(*args, r_list, capacity, skin, method)
 
-    if batch:
-        flat = (
-            s.reshape((-1, n, 2)),
-            diameters.reshape((-1, n)),
-            L.reshape(-1),
-            gamma.reshape(-1),
-        )
-        i, j, mask, dij, count = jax.lax.map(one, flat)
-        i, j, mask, dij = (x.reshape(batch + (capacity,)) for x in (i, j, mask, dij))
-        count = count.reshape(batch)
-    else:
-        i, j, mask, dij, count = one((s, diameters, L, gamma))
+    i, j, mask, dij, count = batching.map_over_batch(one, (s, diameters, L, gamma), batch)
     return PairList(i, j, mask, dij, s, gamma, count, count > capacity)
 
 

@@ -45,6 +45,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
+from jamshear import batching
 from jamshear.pairs import PairList
 from jamshear.space import minimum_image_xy
 
@@ -98,10 +99,9 @@ def _pair_pass_flat(s, i, j, mask, dij, L, gamma, k):
     particles (indices offset by ``b N``; each sample's pairs keep their own box)."""
     nb, n = s.shape[:2]
     p = i.shape[-1]
-    off = (jnp.arange(nb, dtype=i.dtype) * n)[:, None]
     per_pair = [jnp.broadcast_to(x[:, None], (nb, p)).reshape(-1) for x in (L, gamma, k)]
-    force, fx_y, contact = _pair_core(s.reshape(nb * n, 2), (i + off).reshape(-1),
-                                      (j + off).reshape(-1), mask.reshape(-1),
+    force, fx_y, contact = _pair_core(s.reshape(nb * n, 2), batching.offset_indices(i, n),
+                                      batching.offset_indices(j, n), mask.reshape(-1),
                                       dij.reshape(-1), *per_pair)
     fx_y = fx_y.reshape(nb, p)
     L2 = (L**2)[:, None]
@@ -119,13 +119,11 @@ def pair_pass_complex(s, pairs: PairList, L, gamma, k, batch_mode: str | None = 
     (``lax.map``; measured faster on CPU: each sample's data stay in cache), ``"flat"``
     treats the batch as one system with offset indices (one set of large kernels: what
     an accelerator wants — chosen there by default, but not measured, as no GPU was lent
-    to this project yet; same numbers as ``"map"`` to round-off, tested). Default: ``"map"``
-    on the CPU backend, ``"flat"`` on any other.
+    to this project yet; same numbers as ``"map"`` to round-off, tested). Default:
+    :func:`jamshear.batching.default_mode` (``"map"`` on the CPU backend, ``"flat"`` on
+    any other).
     """
-    if batch_mode is None:
-        batch_mode = "map" if jax.default_backend() == "cpu" else "flat"
-    if batch_mode not in ("map", "flat"):
-        raise ValueError(f"batch_mode={batch_mode!r} is not one of ['map', 'flat']")
+    batch_mode = batching.check_mode(batch_mode)
     s = jnp.asarray(s)
     batch = s.shape[:-2]
     n, p = s.shape[-2], pairs.i.shape[-1]
@@ -139,7 +137,8 @@ def pair_pass_complex(s, pairs: PairList, L, gamma, k, batch_mode: str | None = 
     elif batch_mode == "flat":
         force, sigma, contact, pair_sigma = _pair_pass_flat(*args)
     else:
-        force, sigma, contact, pair_sigma = lax.map(lambda a: _pair_pass_one(*a), args)
+        force, sigma, contact, pair_sigma = batching.map_over_batch(
+            lambda a: _pair_pass_one(*a), args, (nb,))
     return (force.reshape(batch + (n,)), sigma.reshape(batch), contact.reshape(batch + (p,)),
             pair_sigma.reshape(batch + (p,)))
 

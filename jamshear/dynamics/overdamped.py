@@ -13,13 +13,13 @@ wrapped: ``L s`` is the unwrapped non-affine trajectory.
 
 from __future__ import annotations
 
-import math
 from functools import lru_cache, partial
 from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
+from jamshear import batching
 from jamshear import energy as E
 from jamshear import pairs as P
 from jamshear import protocol as PR
@@ -75,20 +75,9 @@ class Stepper(NamedTuple):
     step: Callable[..., tuple]
 
 
-def pair_pass(s, pairs: P.PairList, L, gamma, k):
-    """Forces, stress and contacts in one pass over the pairs (the plain reference path;
-    the stepper uses the equal but faster :func:`jamshear.dynamics.kernels.pair_pass`,
-    checked against this one in tests/test_kernels.py).
-
-    Returns ``(F (B, N, 2) lab-frame forces, σ (B,), contact (B, P))``.
-    """
-    dr, r, du, _, contact = E.pair_terms(s, pairs, L, gamma, k)
-    coef = -du / r
-    fij = coef[..., None] * dr
-    n = s.shape[-2]
-    force = E.scatter_add(fij, pairs.i, n) - E.scatter_add(fij, pairs.j, n)
-    sigma = -jnp.sum(dr[..., 0] * dr[..., 1] * coef, axis=-1) / jnp.asarray(L) ** 2
-    return force, sigma, contact
+# the plain reference pair pass (one home: jamshear.energy); the stepper uses the equal
+# but faster jamshear.dynamics.kernels.pair_pass_complex, checked against it in tests
+pair_pass = E.pair_pass
 
 
 def maybe_rebuild(pairs: P.PairList, s, system: System, gamma, lp: ListParams,
@@ -121,12 +110,7 @@ def maybe_rebuild(pairs: P.PairList, s, system: System, gamma, lp: ListParams,
         return jax.lax.cond(args[0], build, lambda a: (a[0], a[1]), args[1:])
 
     def rebuild(args):
-        if not batch:
-            return one(args)
-        nb = math.prod(batch)
-        flat = jax.tree.map(lambda x: x.reshape((nb,) + x.shape[len(batch):]), args)
-        out = jax.lax.map(one, flat)
-        return jax.tree.map(lambda x: x.reshape(batch + x.shape[1:]), out)
+        return batching.map_over_batch(one, args, batch)
 
     any_need = jnp.any(need)
     args = (need, pairs, tuple(per_pair), s, diameters, L, gamma)
