@@ -27,7 +27,7 @@ from jamshear import runfile as RF
 from jamshear.checks import ParameterError
 from jamshear.dynamics.overdamped import ListParams, System
 from jamshear.io import Packings, load_checkpoint, save_checkpoint
-from jamshear.protocol import Oscillation, oscillation
+from jamshear.protocol import Oscillation, oscillation, phase
 
 
 class Interrupted(Exception):
@@ -261,7 +261,7 @@ class _Loop:
         j = (self.cycle - self.rec_first) * self.config.record_phases + m
         t.traj[:, j] = r_tilde
         t.traj_sigma[:, j] = sigma
-        t.traj_theta[j] = 2 * np.pi * (int(step) % self.n_step) / self.n_step
+        t.traj_theta[j] = float(phase(int(step), self.n_step))
         t.contact_z[:, j] = z
 
     def start_cycle(self, measure: bool, record: bool) -> None:

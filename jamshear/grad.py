@@ -37,7 +37,7 @@ from jamshear import energy as E
 from jamshear import pairs as P
 from jamshear.analysis import linear as LIN
 from jamshear.checks import ParameterError, check_range
-from jamshear.protocol import steps_per_cycle
+from jamshear.protocol import phase, steps_per_cycle
 
 Array = jnp.ndarray
 
@@ -79,7 +79,7 @@ def run_moduli(s0, diameters, L, gamma0, k, pairs: P.PairList, *, n_step: int, c
     """
     pl = _with_diameters(pairs, diameters)
     r_cut = jnp.max(diameters)
-    theta = 2 * jnp.pi * jnp.arange(n_step) / n_step
+    theta = phase(jnp.arange(n_step), n_step)  # θ_n of docs/model.md §3
     sin_t, cos_t = jnp.sin(theta), jnp.cos(theta)
     del skin
 
@@ -87,12 +87,7 @@ def run_moduli(s0, diameters, L, gamma0, k, pairs: P.PairList, *, n_step: int, c
         s, ss, sc_sum, drift, w = carry
         sn, cs = sc
         gamma = gamma0 * sn
-        dr, r, du, _, _ = E.pair_terms(s, pl, L, gamma, k)
-        coef = -du / r
-        fij = coef[..., None] * dr
-        n = s.shape[-2]
-        force = E.scatter_add(fij, pl.i, n) - E.scatter_add(fij, pl.j, n)
-        sigma = -jnp.sum(dr[..., 0] * dr[..., 1] * coef) / L**2
+        force, sigma, _ = E.pair_pass(s, pl, L, gamma, k)
         bound = P.rebuild_drift(pl, jax.lax.stop_gradient(s), L, gamma, r_cut)
         drift = jnp.maximum(drift, jax.lax.stop_gradient(bound))
         s = s + dt_eff * E.fractional_velocity(force, L, gamma, zeta)

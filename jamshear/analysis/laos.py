@@ -23,7 +23,7 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from jamshear.analysis.moduli import stress_from_harmonics
+from jamshear.analysis.moduli import phase_grid, stress_from_harmonics
 
 Array = jnp.ndarray
 
@@ -93,7 +93,7 @@ def lissajous(G_storage_n, G_loss_n, gamma0, omega, n_points: int = 200) -> Liss
     (elastic view, with ``sigma_elastic`` its odd-in-γ backbone) and against ``gamma_dot``
     (viscous view, with ``sigma_viscous``).
     """
-    theta = 2.0 * jnp.pi * jnp.arange(n_points) / n_points
+    theta = phase_grid(n_points)
     g0 = jnp.asarray(gamma0)[..., None]
     w = jnp.asarray(omega)[..., None]
     c = chebyshev(G_storage_n, G_loss_n, omega)

@@ -16,12 +16,15 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from jamshear.protocol import phase
+
 Array = jnp.ndarray
 
 
 def phase_grid(n_points: int) -> Array:
-    """Uniform periodic grid ``θ_m = 2π m / n_points``, ``m = 0..n_points−1``."""
-    return 2.0 * jnp.pi * jnp.arange(n_points) / n_points
+    """Uniform periodic grid ``θ_m = 2π m / n_points``, ``m = 0..n_points−1`` (the
+    protocol's phase :func:`jamshear.protocol.phase` of a cycle of n_points steps)."""
+    return phase(jnp.arange(n_points), n_points)
 
 
 def harmonics_from_sums(sum_sin, sum_cos, gamma0, n_points):
