@@ -23,6 +23,7 @@ The ensemble average ``⟨·⟩`` is left to the caller (per-sample values, batc
 
 from __future__ import annotations
 
+from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -153,8 +154,15 @@ def reconstructed_moduli(R, a, b, L, gamma0, pairs: PairList, n_modes, n_points:
     """``(G'_n, G''_n)`` of the exact stress along the trajectory rebuilt from its first
     ``n_modes`` Fourier modes (beyond the paper): how much of G', G'' the truncated loop
     carries, with no linearisation. ``pairs`` must cover the reconstructed loop (build
-    with a skin ≳ 2 max|a|+|b|). Returns ``(..., K)`` each.
+    with a skin ≳ 2 max|a|+|b|). Returns ``(..., K)`` each. Jitted (``n_points`` and
+    ``K`` static, ``n_modes`` traced): one compilation serves every ``n_modes`` and every
+    call with the same shapes.
     """
+    return _reconstructed_moduli(R, a, b, L, gamma0, pairs, n_modes, int(n_points), int(K))
+
+
+@partial(jax.jit, static_argnums=(7, 8))
+def _reconstructed_moduli(R, a, b, L, gamma0, pairs, n_modes, n_points, K):
     theta = phase_grid(n_points)
     traj = reconstruct(R, a, b, theta, n_modes)
     gamma = jnp.asarray(gamma0)[..., None] * jnp.sin(theta)
