@@ -191,9 +191,18 @@ def bench_row(packing, g0, omega, args):
                    err_euler=np.abs(e1[-1] - lim).tolist(), euler_s_per_cycle_full=w1)
     else:
         tight = cycles_of("rkc", s0, system, lp, omega, 0.05, args.cycles, args.tight_atol)
+        lim = tight[0][-1]
         row.update(ref=f"rkc atol {args.tight_atol:g}",
-                   err_rkc=np.abs(G[-1] - tight[0][-1]).tolist(), err_euler=None,
+                   err_rkc=np.abs(G[-1] - lim).tolist(), err_euler=None,
                    tight_fev_per_cycle=tight[2])
+    row["G_ref"] = np.asarray(lim).tolist()
+    # the same cycle at other tolerances, against the same reference: the cost of accuracy
+    row["extra_atol"] = []
+    for atol in args.extra_atol:
+        Ga, wall_a, nfev_a = cycles_of("rkc", s0, system, lp, omega, 0.05, args.cycles, atol)[:3]
+        row["extra_atol"].append(dict(
+            atol=atol, rkc_fev_per_cycle=nfev_a, rkc_s_per_cycle=wall_a, fev_ratio=n / nfev_a,
+            wall_ratio=te * n / wall_a, err_rkc=np.abs(Ga[-1] - lim).tolist()))
     return row
 
 
@@ -303,6 +312,8 @@ def main():
     ap.add_argument("--cycles", type=int, default=1)
     ap.add_argument("--atol", type=float, default=1e-8)
     ap.add_argument("--tight-atol", type=float, default=1e-11)
+    ap.add_argument("--extra-atol", type=float, nargs="*", default=[],
+                    help="also run RKC at these tolerances (same cycle, same reference)")
     ap.add_argument("--richardson-min-omega", type=float, default=1e-3)
     ap.add_argument("--euler-steps", type=int, default=10000)
     ap.add_argument("--stage-cost", action="store_true")
