@@ -12,8 +12,9 @@ summed plain and weighted with ``sin kθ_n``, ``cos kθ_n``
 the per-pair count of contact changes (for N_cc).
 
 Variable steps (the adaptive integrator, :mod:`jamshear.dynamics.rkc`): the same sums
-by the trapezoid rule, each step end added with the weight ``h / (2 Δt_eff)``
-(``*_weighted`` below); the Euler path above is unchanged.
+by the three-point rule of :func:`jamshear.dynamics.rkc.three_point`, each of its
+points added with its weight ``h α / Δt_eff`` (``*_weighted`` below); the Euler path
+above is unchanged.
 
 Named accumulators (:class:`Accumulator`, ``(init, update, finalize)`` per sample):
 :data:`STRESS` (σ harmonics and energy flow → G'_k, G''_k of a cycle), :data:`POSITIONS`
@@ -116,7 +117,7 @@ def update_pair_stress(acc: Accumulators, sigma_pair, sin_1, cos_1) -> Accumulat
 
 def update_stress_weighted(acc: Accumulators, sigma, sin_k, cos_k, weight) -> Accumulators:
     """Add ``weight · σ`` at one phase to the harmonic sums (variable steps: the
-    trapezoid rule adds each step end with ``weight = h / (2 Δt_eff)``, in units of the
+    quadrature adds each of its points with ``weight = h α / Δt_eff``, in units of the
     phase grid so that :func:`jamshear.analysis.moduli.harmonics_from_sums` applies).
     Shapes: ``σ (...)``, ``sin_k, cos_k (K,)``, ``weight`` broadcastable to ``σ``."""
     ws = jnp.asarray(weight * sigma)[..., None]

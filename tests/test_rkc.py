@@ -60,6 +60,47 @@ def test_stage_rule():
     assert int(rkc.stages_for(314.0, 7.0)) == 1 + int(math.sqrt(1 + 1.54 * 314 * 7))
 
 
+def _three_point_sum(t, g):
+    """∫ g over the nodes t (the first step a trapezoid, as at a chunk start)."""
+    h = np.diff(t)
+    total = 0.5 * h[0] * (g[0] + g[1])
+    for i in range(1, len(h)):
+        ap, aa, ab = (float(x) for x in rkc.three_point(h[i], h[i - 1]))
+        total += h[i] * (ap * g[i - 1] + aa * g[i] + ab * g[i + 1])
+    return total
+
+
+def test_three_point_quadrature_weights():
+    """The variable-step rule of the σ harmonics, work and dissipation: Adams–Moulton's
+    (−1, 8, 5)/12 on equal steps, the trapezoid without a previous point, exact for
+    quadratics on unequal steps, and third order (the trapezoid: second) on a smooth
+    periodic integrand over unequal steps, where the trapezoid's error made the G'_1
+    floor of ~1.5e-8 at ω = 1e-5 (docs/integrators.md, "Quadrature")."""
+    np.testing.assert_allclose([float(x) for x in rkc.three_point(0.3, 0.3)],
+                               np.array([-1, 8, 5]) / 12, rtol=1e-14)
+    np.testing.assert_allclose([float(x) for x in rkc.three_point(0.3, 0.1, False)],
+                               [0, 0.5, 0.5])
+    rng = np.random.default_rng(0)
+    t = np.concatenate([[0.0], np.cumsum(rng.uniform(0.2, 1.0, 40))])
+    q = 1.0 - 2.0 * t + 0.7 * t**2
+    exact = t[-1] - t[-1] ** 2 + 0.7 * t[-1] ** 3 / 3
+    h = np.diff(t)
+    exact_first = 0.5 * h[0] * (q[0] + q[1])  # the first step is a trapezoid, not exact
+    first_err = exact_first - (h[0] - h[0] ** 2 + 0.7 * h[0] ** 3 / 3)
+    assert abs(_three_point_sum(t, q) - exact - first_err) < 1e-10 * abs(exact)
+
+    def errors(n):  # ∫_0^2π sin²θ dθ = π on n unequal steps (smoothly graded)
+        u = np.linspace(0, 1, n + 1)
+        t = 2 * np.pi * (u + 0.3 * np.sin(2 * np.pi * u) / (2 * np.pi))
+        g = np.sin(t) ** 2
+        trap = np.sum(0.5 * np.diff(t) * (g[1:] + g[:-1]))
+        return abs(trap - np.pi), abs(_three_point_sum(t, g) - np.pi)
+
+    (t1, q1), (t2, q2) = errors(200), errors(400)
+    assert 1.8 < np.log2(t1 / t2) < 2.2, (t1, t2)  # trapezoid: second order
+    assert np.log2(q1 / q2) > 2.8 and q2 < 0.3 * t2, (q1, q2)  # three-point: third
+
+
 def test_atol_and_integrator_refused_with_a_clear_message():
     for bad in (0.0, -1e-8, 1e-3, 0.1, float("nan")):
         with pytest.raises(ParameterError, match=r"atol=.* is outside \(0, 0.001\)"):
@@ -125,7 +166,7 @@ def test_batch_of_mixed_gamma0_equals_one_by_one(small):
 
 
 def test_variable_step_energy_balance(small):
-    """W = D + ΔU per cycle with trapezoid work and dissipation (Euler's left-point
+    """W = D + ΔU per cycle with three-point work and dissipation (Euler's left-point
     bookkeeping closes only to O(Δt): ~1e-3 at Δt = 0.05, tests/test_run.py)."""
     d = small[1].data
     W, D = d["energy/work"], d["energy/dissipated"]

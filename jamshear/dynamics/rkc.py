@@ -59,13 +59,14 @@ two forms cost the same within the noise of a loaded machine).
 Observables on variable steps (per accepted step from ``t_a`` to ``t_b``; docs/integrators.md):
 
 * σ harmonics ``∫σ sin kθ dθ``, ``∫σ cos kθ dθ``, per-pair stress, Fourier sums of the
-  non-affine trajectory ``∫ (r̃ − r̃_0) {1, sin kθ, cos kθ} dθ``: trapezoid rule with the
-  exact phase of each step end (second order; spectrally accurate where the steps are
-  uniform, which at small ω they are: ``h = h_max``). The sums carry the weight
-  ``h / Δt_eff`` per unit so that :func:`jamshear.analysis.moduli.harmonics_from_sums`
-  with ``n_step`` grid points gives the integrals.
-* work ``W = ∫ σ L² dγ``: trapezoid ``(σ_a + σ_b)/2 · L² (γ_b − γ_a)``; dissipation
-  ``D = ∫ |F|²/ζ dt``: trapezoid. ``W − D = ΔU`` holds to the quadrature error (O(h²)).
+  non-affine trajectory ``∫ (r̃ − r̃_0) {1, sin kθ, cos kθ} dθ``, work
+  ``W = ∫ σ L² γ̇ dt`` and dissipation ``D = ∫ |F|²/ζ dt``: the three-point rule of
+  :func:`three_point` over the previous accepted point and the step's ends, with the
+  exact phase of each (third order on unequal steps, where the trapezoid is second
+  order; on equal steps its sum over a cycle is the trapezoid's, spectrally accurate);
+  the first step of a chunk is a trapezoid. The sums carry the weight ``h / Δt_eff``
+  per unit so that :func:`jamshear.analysis.moduli.harmonics_from_sums` with ``n_step``
+  grid points gives the integrals. ``W − D = ΔU`` holds to the quadrature error.
 * N_cc: the contact state is read at *every stage* ``Y_0 … Y_s`` (the force evaluation
   returns it for free), and the toggles along that chain of an accepted step are
   committed; a contact that opens and closes between two stages of one step is lost,
@@ -104,6 +105,26 @@ GUARD_RATIO = 4.0  # rejected error / atol above which ρ is re-estimated from t
 # the fields of the positions, contacts and pair-stress accumulators, less r̃_start
 MEASURED = tuple(f for a in (A.POSITIONS, A.CONTACTS, A.PAIR_STRESS) for f in a.fields
                  if f != "r_start")
+
+
+def three_point(h, k, have_prev=True):
+    """Weights ``(α_p, α_a, α_b)`` of the variable-step three-point rule
+
+        ∫_{t_a}^{t_b} g dt ≈ h (α_p g(t_p) + α_a g(t_a) + α_b g(t_b)),
+        α_p = −h² / (6k(h+k)),  α_a = (h+3k) / (6k),  α_b = (2h+3k) / (6(h+k)),
+
+    the exact integral over the step ``h = t_b − t_a`` of the quadratic through the
+    previous accepted point ``t_p = t_a − k`` and the step's ends (third order per
+    cycle, where the trapezoid rule is second order on unequal steps). Equal steps give
+    ``(−1, 8, 5)/12`` (Adams–Moulton), whose sum over a periodic grid is the trapezoid
+    sum, so the spectral accuracy of equal steps is kept; ``k → ∞`` and ``have_prev``
+    False give the trapezoid ``(0, ½, ½)``. Any broadcastable shapes."""
+    k = jnp.where(have_prev, k, 1.0)
+    ap = -h * h / (6.0 * k * (h + k))
+    aa = (h + 3.0 * k) / (6.0 * k)
+    ab = (2.0 * h + 3.0 * k) / (6.0 * (h + k))
+    return (jnp.where(have_prev, ap, 0.0), jnp.where(have_prev, aa, 0.5),
+            jnp.where(have_prev, ab, 0.5))
 
 
 def coefficients(s: int, eps: float = EPS) -> np.ndarray:
@@ -229,6 +250,7 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
     K = None  # set from the accumulators' shapes
     tab = jnp.asarray(coefficient_table(s_max))
     period = n_step * dt_eff
+    omega = 2.0 * np.pi / period
     h_max = period / MIN_STEPS_PER_CYCLE
     cap_num = ((s_max - 1) ** 2 - 1) / 1.54
 
@@ -286,11 +308,21 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
             done: Array
             fault: Array
             rejected: Array  # the last step was rejected (no growth in the next one)
+            # the previous accepted point t_p (quadrature, :func:`three_point`): its
+            # stress, Σ|F|², per-pair stress (follows the pairs on rebuilds), positions
+            sig_p: Array
+            f2_p: Array
+            psig_p: Array
+            s_p: Array
+            u_p: Array
+            have_p: Array  # False at a chunk start: the first step is a trapezoid
 
         ev0 = evaluate(st.s, st.pairs, sys1, gamma_at(u0))
         c0 = C(st._replace(nfev=st.nfev + 1), jnp.zeros((), st.s.dtype), ev0,
                jnp.ones((), st.s.dtype), st.h, acc, jnp.asarray(nsteps <= 0),
-               jnp.asarray(False), jnp.asarray(False))
+               jnp.asarray(False), jnp.asarray(False), jnp.zeros_like(ev0.sigma),
+               jnp.zeros_like(ev0.f2), jnp.zeros_like(ev0.psig), st.s, u0,
+               jnp.asarray(False))
 
         def cond(c):
             return ~(c.done | c.fault | c.st.pairs.overflow)
@@ -318,9 +350,10 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
             st = c.st
             need = P.needs_rebuild(st.pairs, st.s, sys1.L, c.ev.gamma, lp.r_cut,
                                    0.5 * lp.skin)
-            per = tuple(getattr(c.acc, f) for f in A.PER_PAIR)
+            per = tuple(getattr(c.acc, f) for f in A.PER_PAIR) + (c.psig_p,)
             pairs, ev, per = jax.lax.cond(need, rebuild, lambda o: o[1:],
                                           (st.s, st.pairs, c.ev, per))
+            per, psig_p = per[:-1], per[-1]
             st = st._replace(pairs=pairs, nfev=st.nfev + need.astype(st.nfev.dtype),
                              since=jnp.where(need, RHO_EVERY, st.since))
             acc = c.acc._replace(**dict(zip(A.PER_PAIR, per)))
@@ -374,14 +407,20 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
 
             # the accepted step's sums, computed always and kept by a select on the
             # small arrays (no branch carrying the accumulators)
-            tha, thb = phase(u_a, n_step), phase(u_b, n_step)
-            w = 0.5 * h / dt_eff
-            sa, ca = A.harmonic_weights(tha, Kh)
-            sb, cb = A.harmonic_weights(thb, Kh)
-            work = 0.5 * (ev.sigma + eb.sigma) * sys1.L**2 * (eb.gamma - ev.gamma)
-            diss = 0.5 * h * (ev.f2 + eb.f2) / sys1.zeta
-            a = A.update_stress_weighted(acc, ev.sigma, sa, ca, w)
-            a = A.update_stress_weighted(a, eb.sigma, sb, cb, w)
+            # (the three-point rule over t_p, t_a, t_b: :func:`three_point`)
+            k = jnp.where(c.have_p, (u_a - c.u_p) * dt_eff, h)
+            al = three_point(h, k, c.have_p)  # (α_p, α_a, α_b), Σ = 1
+            wp, wa, wb = (h / dt_eff * x for x in al)
+            sp, cp = A.harmonic_weights(phase(c.u_p, n_step), Kh)
+            sa, ca = A.harmonic_weights(phase(u_a, n_step), Kh)
+            sb, cb = A.harmonic_weights(phase(u_b, n_step), Kh)
+            gdot = sys1.gamma0 * omega  # dγ/dt = γ0 ω cos θ
+            work = h * sys1.L**2 * gdot * (al[0] * c.sig_p * cp[0] + al[1] * ev.sigma * ca[0]
+                                           + al[2] * eb.sigma * cb[0])
+            diss = h * (al[0] * c.f2_p + al[1] * ev.f2 + al[2] * eb.f2) / sys1.zeta
+            a = A.update_stress_weighted(acc, c.sig_p, sp, cp, wp)
+            a = A.update_stress_weighted(a, ev.sigma, sa, ca, wa)
+            a = A.update_stress_weighted(a, eb.sigma, sb, cb, wb)
             a = a._replace(sum_diag=a.sum_diag
                            + jnp.stack([work, diss, jnp.zeros_like(work)]))
             acc = acc._replace(**{f: jnp.where(accept, getattr(a, f), getattr(acc, f))
@@ -389,10 +428,12 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
 
             def measured(sub):  # the measured cycle's trajectory, pair and contact sums
                 a = acc._replace(**dict(zip(MEASURED, sub)))
-                a = A.update_trajectory_weighted(a, sys1.L * y0, sa, ca, w)
-                a = A.update_trajectory_weighted(a, sys1.L * ys, sb, cb, w)
-                a = A.update_pair_stress(a, w * ev.psig, sa[0], ca[0])
-                a = A.update_pair_stress(a, w * eb.psig, sb[0], cb[0])
+                a = A.update_trajectory_weighted(a, sys1.L * c.s_p, sp, cp, wp)
+                a = A.update_trajectory_weighted(a, sys1.L * y0, sa, ca, wa)
+                a = A.update_trajectory_weighted(a, sys1.L * ys, sb, cb, wb)
+                a = A.update_pair_stress(a, wp * psig_p, sp[0], cp[0])
+                a = A.update_pair_stress(a, wa * ev.psig, sa[0], ca[0])
+                a = A.update_pair_stress(a, wb * eb.psig, sb[0], cb[0])
                 a = a._replace(toggles=a.toggles + tog, prev_contact=eb.contact)
                 return tuple(getattr(a, f) for f in MEASURED)
 
@@ -414,6 +455,11 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
             v_seed = jnp.where(grow, evec, st.v)
             do_probe = since >= RHO_EVERY
             s_new = jnp.where(accept, ys, y0)
+            prev = dict(sig_p=jnp.where(accept, ev.sigma, c.sig_p),
+                        f2_p=jnp.where(accept, ev.f2, c.f2_p),
+                        psig_p=jnp.where(accept, ev.psig, psig_p),
+                        s_p=jnp.where(accept, y0, c.s_p),
+                        u_p=jnp.where(accept, u_a, c.u_p), have_p=c.have_p | accept)
             ev = jax.tree.map(lambda b, a_: jnp.where(accept, b, a_), eb, ev)
             rho, v = jax.lax.cond(do_probe, probe, lambda o: (o[5], o[4]),
                                   (s_new, st.pairs, ev.gamma, ev.fz, v_seed, st.rho, grow))
@@ -428,7 +474,7 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
                                                  c.err_prev),
                               h_prev=jnp.where(accept, h, c.h_prev), acc=acc,
                               done=accept & last, fault=c.fault | fault,
-                              rejected=~accept)
+                              rejected=~accept, **prev)
 
         c = jax.lax.while_loop(cond, body, c0)
         out = c.st._replace(step=st.step + nsteps)
