@@ -13,11 +13,13 @@ nothing cached), or a file the user passes (``.npz`` with positions, diameters, 
   ``n_step``.
 * RKC (``--atol``, default 1e-8): ``--cycles`` whole cycles for real (default 1); wall
   time and force evaluations of the last cycle (``RKCState.nfev``: stages, ρ probes and
-  list-rebuild evaluations), accepted/rejected steps and the most stages in a step.
+  list-rebuild evaluations), accepted/rejected steps and the most stages in a step;
+  and of all cycles from rest (``*_all``: the issue's prototype counted 3 cycles).
 
 Accuracy, |ΔG'_1| and |ΔG''_1| of the last cycle [k]: against the Δt → 0 limit of Euler
 (Richardson, 2 E(Δt/2) − E(Δt) from Δt = 0.05 and 0.025, full cycles; Euler Δt = 0.05's
-own error printed beside) where that is affordable — ω ≥ ``--richardson-min-omega``
+own error printed beside; ``--euler-cache DIR`` keeps those Euler cycles for reuse,
+``*_max_cycles`` is the largest error over the cycles) where that is affordable — ω ≥ ``--richardson-min-omega``
 (default 1e-3; 1e-4 at N = 256 costs 3.8e6 Euler steps per amplitude) — otherwise
 against RKC at ``--tight-atol`` (default 1e-11; ``ref`` in the row says which). Compilation time of each chunk is
 printed (``compile_s``; the chunks of one (packing, ω) are shared by its amplitudes).
@@ -128,6 +130,7 @@ def cycles_of(integrator, s0, system, lp, omega, dt, cycles, atol=1e-8):
     entry = chunk_for(cfg, n, dte, lp)
     _warm(entry, state, acc, system, min(n, 64))  # compile (and warm) on a short target
     G, wall, nfev, stats = [], 0.0, 0, {}
+    totals = {"wall": 0.0, "nfev": 0, "walls": [], "nfevs": []}
     for _ in range(cycles):
         before = {f: int(getattr(state, f, jnp.zeros(1))[0])
                   for f in ("nfev", "accepted", "rejected")}
@@ -142,10 +145,36 @@ def cycles_of(integrator, s0, system, lp, omega, dt, cycles, atol=1e-8):
             nfev = stats["nfev"]
         else:
             nfev = n
+        totals["wall"] += wall
+        totals["nfev"] += nfev
+        totals["walls"].append(wall)
+        totals["nfevs"].append(nfev)
         g, gpp = M.harmonics_from_sums(acc.sum_sin, acc.sum_cos, system.gamma0, n)
         G.append((float(g[0, 0]), float(gpp[0, 0])))
         acc = A.reset_stress(acc)
+    stats["all_cycles"] = totals
     return np.array(G), wall, nfev, n, stats, entry[1]
+
+
+def euler_cycles(s0, system, lp, omega, dt, cycles, spec, cache):
+    """Per-cycle (G'_1, G''_1) ``(cycles, 2)`` of Euler at ``dt`` from rest, read from
+    or written to ``cache`` (a folder, ``--euler-cache``) when given: the Δt → 0 limit
+    at ω ≤ 1e-4 costs 10⁷–10⁸ Euler steps, and it does not change with the RKC code."""
+    path = None
+    if cache:
+        tag = Path(spec).stem if spec not in ("ref",) else "ref"
+        name = f"euler_{tag}_g{float(system.gamma0[0]):g}_w{omega:g}_dt{dt:g}.json"
+        path = Path(cache) / name
+        if path.exists():
+            d = json.loads(path.read_text())
+            if len(d["G"]) >= cycles:
+                return np.array(d["G"][:cycles]), d["wall_s"] * cycles / len(d["G"])
+    G, wall, _, n, stats = cycles_of("euler", s0, system, lp, omega, dt, cycles)[:5]
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(dict(G=G.tolist(), wall_s=stats["all_cycles"]["wall"],
+                                        n_step=n, packing=spec)))
+    return G, stats["all_cycles"]["wall"]
 
 
 def euler_step_time(s0, system, lp, omega, dt, steps):
@@ -169,7 +198,7 @@ def richardson_affordable(omega, min_omega):
     return omega >= min_omega
 
 
-def bench_row(packing, g0, omega, args):
+def bench_row(packing, g0, omega, args, spec="ref"):
     s0, system, lp = setup(packing, g0)
     N = int(s0.shape[1])
     te1, n, ce = euler_step_time(s0, system, lp, omega, 0.05, args.euler_steps)
@@ -183,12 +212,24 @@ def bench_row(packing, g0, omega, args):
                rkc_max_stages=stats["max_stages"], fev_ratio=n / nfev,
                wall_ratio=te * n / wall, rkc_us_per_fev=wall / nfev * 1e6,
                compile_s={"euler": ce, "rkc": cr}, G_rkc=G[-1].tolist())
+    # the issue's protocol counts all cycles from rest (its prototype: 3 cycles)
+    tot = stats["all_cycles"]
+    row.update(cycles=args.cycles, G_rkc_cycles=G.tolist(), rkc_fev_all=tot["nfev"],
+               rkc_s_cycles=tot["walls"], rkc_fev_cycles=tot["nfevs"],
+               rkc_s_all=tot["wall"], fev_ratio_all=n * args.cycles / tot["nfev"],
+               wall_ratio_all=te * n * args.cycles / tot["wall"])
     if richardson_affordable(omega, args.richardson_min_omega):
-        e1, w1 = cycles_of("euler", s0, system, lp, omega, 0.05, args.cycles)[:2]
-        e2 = cycles_of("euler", s0, system, lp, omega, 0.025, args.cycles)[0]
-        lim = 2 * e2[-1] - e1[-1]
+        e1, w1 = euler_cycles(s0, system, lp, omega, 0.05, args.cycles, spec,
+                              args.euler_cache)
+        e2 = euler_cycles(s0, system, lp, omega, 0.025, args.cycles, spec,
+                          args.euler_cache)[0]
+        lim_all = 2 * e2 - e1
+        lim = lim_all[-1]
         row.update(ref="euler dt->0", err_rkc=np.abs(G[-1] - lim).tolist(),
-                   err_euler=np.abs(e1[-1] - lim).tolist(), euler_s_per_cycle_full=w1)
+                   err_euler=np.abs(e1[-1] - lim).tolist(),
+                   euler_s_per_cycle_full=w1 / args.cycles,
+                   err_rkc_max_cycles=np.max(np.abs(G - lim_all), 0).tolist(),
+                   err_euler_max_cycles=np.max(np.abs(e1 - lim_all), 0).tolist())
     else:
         tight = cycles_of("rkc", s0, system, lp, omega, 0.05, args.cycles, args.tight_atol)
         lim = tight[0][-1]
@@ -199,10 +240,13 @@ def bench_row(packing, g0, omega, args):
     # the same cycle at other tolerances, against the same reference: the cost of accuracy
     row["extra_atol"] = []
     for atol in args.extra_atol:
-        Ga, wall_a, nfev_a = cycles_of("rkc", s0, system, lp, omega, 0.05, args.cycles, atol)[:3]
+        Ga, wall_a, nfev_a, _, st_a = cycles_of("rkc", s0, system, lp, omega, 0.05,
+                                                args.cycles, atol)[:5]
         row["extra_atol"].append(dict(
             atol=atol, rkc_fev_per_cycle=nfev_a, rkc_s_per_cycle=wall_a, fev_ratio=n / nfev_a,
-            wall_ratio=te * n / wall_a, err_rkc=np.abs(Ga[-1] - lim).tolist()))
+            wall_ratio=te * n / wall_a, err_rkc=np.abs(Ga[-1] - lim).tolist(),
+            fev_ratio_all=n * args.cycles / st_a["all_cycles"]["nfev"],
+            wall_ratio_all=te * n * args.cycles / st_a["all_cycles"]["wall"]))
     return row
 
 
@@ -316,6 +360,8 @@ def main():
                     help="also run RKC at these tolerances (same cycle, same reference)")
     ap.add_argument("--richardson-min-omega", type=float, default=1e-3)
     ap.add_argument("--euler-steps", type=int, default=10000)
+    ap.add_argument("--euler-cache", default=None,
+                    help="folder for the Euler cycles of the Δt → 0 limit (reused)")
     ap.add_argument("--stage-cost", action="store_true")
     ap.add_argument("--reps", type=int, default=5)
     ap.add_argument("--json", default=None)
@@ -330,7 +376,7 @@ def main():
             continue
         for omega in args.omega:
             for g0 in args.gamma0:
-                row = bench_row(packing, g0, omega, args)
+                row = bench_row(packing, g0, omega, args, spec)
                 row["packing"] = spec
                 row["load"] = os.getloadavg()[0]
                 rows.append(row)

@@ -151,3 +151,26 @@ def test_equal_runs_share_one_compiled_chunk(batch):
         acc = A.init(B, N, lp.capacity, cfg.K)
         jax.block_until_ready(c1(state, acc, sys_, 7))
     assert c1._cache_size() == 1
+
+
+@pytest.mark.parametrize("dynamics,integrator", [("overdamped", "euler"),
+                                                 ("overdamped", "rkc"),
+                                                 ("underdamped", None)])
+def test_chunk_output_has_the_input_types(batch, dynamics, integrator):
+    """A chunk's output state and accumulators are its next call's input: any leaf whose
+    dtype, shape or weak type changes makes jit compile the chunk a second time in every
+    run (RKC's step size was weakly typed at init until session 8: ~15–50 s more per
+    run). Checked abstractly with jax.eval_shape, nothing compiled."""
+    s, system, lp, _ = batch
+    cfg = O.make_config([0.01, 0.05, 0.1], 2 * np.pi / (N_STEP * DT), samples=B, dt=DT,
+                        cycles=2, dynamics=dynamics, integrator=integrator)
+    state = EN.chunk_stepper(N_STEP, DT, lp, cfg).init(s, system)
+    acc = A.init(B, N, lp.capacity, cfg.K)
+    chunk = EN.make_chunk(N_STEP, DT, lp, cfg, False)
+    out = jax.eval_shape(chunk, state, acc, system, 25)
+
+    def avals(tree):
+        return [(x.shape, x.dtype, bool(getattr(x, "weak_type", False)))
+                for x in jax.tree.leaves(tree)]
+
+    assert avals(out[:2]) == avals((state, acc)), (dynamics, integrator)

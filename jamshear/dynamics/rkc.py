@@ -271,7 +271,8 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
         lam, v = jax.lax.map(one, (s0, pairs, system, gamma))
         B = s0.shape[0]
         rho = jnp.maximum(RHO_SAFETY * rho_scale * lam, 1e-6)
-        h = jnp.full((B,), min(dt_eff, h_max))
+        h = jnp.full((B,), min(dt_eff, h_max), s0.dtype)  # not weak-typed: the chunk
+        # would compile again for its own output (h strongly typed) on the second call
         zi = jnp.zeros((B,), jnp.int64)
         return RKCState(s0, pairs, step, h, rho, v, jnp.zeros((B,), jnp.int32),
                         zi + RHO_ITERS_COLD + 1, zi, zi, jnp.zeros((B,), jnp.int32))
