@@ -14,7 +14,7 @@ from typing import Callable
 
 import jax
 import jax.numpy as jnp
-from jax_md import minimize as jmd_minimize
+from jamshear._jaxmd import minimize as jmd_minimize
 
 FIRE_PARAMS = {"dt_start": 0.05, "dt_max": 0.4}  # [τ0]
 

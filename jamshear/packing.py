@@ -18,7 +18,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax_md import space as jmd_space
+from jamshear._jaxmd import space as jmd_space
 
 from jamshear import energy as E
 from jamshear import pairs as P

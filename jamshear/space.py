@@ -20,7 +20,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import jax.numpy as jnp
-from jax_md import space as jmd_space
+from jamshear._jaxmd import space as jmd_space
 
 Array = jnp.ndarray
 

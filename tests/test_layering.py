@@ -112,3 +112,32 @@ def test_library_does_not_import_the_apps():
     bad = {m: sorted(d for d in deps if d.startswith(APPS))
            for m, deps in _graph().items() if not m.startswith(APPS)}
     assert {m: d for m, d in bad.items() if d} == {}
+
+
+def _fresh(code: str) -> str:
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          check=True, timeout=300).stdout
+
+
+def test_jax_md_heavy_submodules_load_only_when_used():
+    """jamshear needs jax_md.space and jax_md.minimize; jax-md's eagerly evaluated
+    rigid_body tables and the nn models behind jax_md.energy (23 s of start-up on the
+    loaded 2-core machine) run only when a user touches them (jamshear/_jaxmd.py), and
+    then they work; imported before jamshear, jax-md is left as it is."""
+    out = _fresh(
+        "import sys, jamshear.space, jamshear.minimize, jamshear.packing\n"
+        "from jamshear._jaxmd import DEFERRED, _Deferred\n"
+        "print(all(type(sys.modules['jax_md.' + n]) is _Deferred for n in DEFERRED))\n"
+        "print('e3nn_jax' in sys.modules)\n"
+        "import jax_md, jax_md.energy\n"
+        "f = jax_md.energy.soft_sphere_pair\n"
+        "print(type(sys.modules['jax_md.energy']) is not _Deferred, callable(f),\n"
+        "      hasattr(jax_md.rigid_body, 'RigidBody'))\n")
+    assert out.split() == ["True", "False", "True", "True", "True"], out
+    out = _fresh("import sys, jax_md, jamshear.space\n"
+                 "from jamshear._jaxmd import _Deferred\n"
+                 "print(any(type(m) is _Deferred for m in list(sys.modules.values())))\n")
+    assert out.split() == ["False"], out
