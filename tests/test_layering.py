@@ -7,6 +7,8 @@ counts: a lazy import still ties two modules together), so it needs no imports i
 import ast
 from pathlib import Path
 
+import pytest
+
 PACKAGE = Path(__file__).resolve().parents[1] / "jamshear"
 
 
@@ -126,7 +128,7 @@ def test_jax_md_heavy_submodules_load_only_when_used():
     """jamshear needs jax_md.space and jax_md.minimize; jax-md's eagerly evaluated
     rigid_body tables and the nn models behind jax_md.energy (23 s of start-up on the
     loaded 2-core machine) run only when a user touches them (jamshear/_jaxmd.py), and
-    then they work; imported before jamshear, jax-md is left as it is."""
+    then they work."""
     out = _fresh(
         "import sys, jamshear.space, jamshear.minimize, jamshear.packing\n"
         "from jamshear._jaxmd import DEFERRED, _Deferred\n"
@@ -135,9 +137,18 @@ def test_jax_md_heavy_submodules_load_only_when_used():
         "import jax_md, jax_md.energy\n"
         "f = jax_md.energy.soft_sphere_pair\n"
         "print(type(sys.modules['jax_md.energy']) is not _Deferred, callable(f),\n"
-        "      hasattr(jax_md.rigid_body, 'RigidBody'))\n")
+        "      type(sys.modules['jax_md.rigid_body']) is _Deferred)\n")
     assert out.split() == ["True", "False", "True", "True", "True"], out
+
+
+@pytest.mark.slow  # imports all of jax-md (~25 s on the loaded machine)
+def test_jax_md_imported_first_is_left_alone():
+    """Imported before jamshear, jax-md is left as it is (nothing deferred), and a
+    deferred module that a user touches (rigid_body) loads and works."""
     out = _fresh("import sys, jax_md, jamshear.space\n"
                  "from jamshear._jaxmd import _Deferred\n"
                  "print(any(type(m) is _Deferred for m in list(sys.modules.values())))\n")
     assert out.split() == ["False"], out
+    out = _fresh("import jamshear.space, jax_md\n"
+                 "print(hasattr(jax_md.rigid_body, 'RigidBody'))\n")
+    assert out.split() == ["True"], out
