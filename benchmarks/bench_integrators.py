@@ -130,7 +130,7 @@ def cycles_of(integrator, s0, system, lp, omega, dt, cycles, atol=1e-8):
     entry = chunk_for(cfg, n, dte, lp)
     _warm(entry, state, acc, system, min(n, 64))  # compile (and warm) on a short target
     G, wall, nfev, stats = [], 0.0, 0, {}
-    totals = {"wall": 0.0, "nfev": 0, "walls": [], "nfevs": []}
+    walls, nfevs = [], []  # per cycle
     for _ in range(cycles):
         before = {f: int(getattr(state, f, jnp.zeros(1))[0])
                   for f in ("nfev", "accepted", "rejected")}
@@ -145,14 +145,13 @@ def cycles_of(integrator, s0, system, lp, omega, dt, cycles, atol=1e-8):
             nfev = stats["nfev"]
         else:
             nfev = n
-        totals["wall"] += wall
-        totals["nfev"] += nfev
-        totals["walls"].append(wall)
-        totals["nfevs"].append(nfev)
+        walls.append(wall)
+        nfevs.append(nfev)
         g, gpp = M.harmonics_from_sums(acc.sum_sin, acc.sum_cos, system.gamma0, n)
         G.append((float(g[0, 0]), float(gpp[0, 0])))
         acc = A.reset_stress(acc)
-    stats["all_cycles"] = totals
+    stats["all_cycles"] = {"wall": sum(walls), "nfev": sum(nfevs), "walls": walls,
+                           "nfevs": nfevs}
     return np.array(G), wall, nfev, n, stats, entry[1]
 
 

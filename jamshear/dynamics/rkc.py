@@ -409,8 +409,7 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
             # the accepted step's sums, computed always and kept by a select on the
             # small arrays (no branch carrying the accumulators)
             # (the three-point rule over t_p, t_a, t_b: :func:`three_point`)
-            k = jnp.where(c.have_p, (u_a - c.u_p) * dt_eff, h)
-            al = three_point(h, k, c.have_p)  # (α_p, α_a, α_b), Σ = 1
+            al = three_point(h, (u_a - c.u_p) * dt_eff, c.have_p)  # (α_p, α_a, α_b), Σ = 1
             wp, wa, wb = (h / dt_eff * x for x in al)
             sp, cp = A.harmonic_weights(phase(c.u_p, n_step), Kh)
             sa, ca = A.harmonic_weights(phase(u_a, n_step), Kh)
