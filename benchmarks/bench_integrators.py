@@ -27,6 +27,14 @@ printed (``compile_s``; the chunks of one (packing, ω) are shared by its amplit
     python benchmarks/bench_integrators.py --packing ref prepare:1000 \\
         --omega 1e-2 1e-3 1e-4 1e-5 --gamma0 0.01 0.08 --json rows.json
 
+``--paired R`` times the last cycle R more times (rerun from its start), each right after
+an Euler stretch of ``--euler-steps`` steps, and reports the median of the paired ratios
+(``wall_ratio_paired``). Give the stretch about the RKC cycle's duration (e.g. 300 000
+steps at N = 256, ω = 1e-5; 200 000 at N = 1000, ω = 1e-4): on this 2-core machine a
+short stretch (10 000 steps, ~0.2 s) ran at 21–22 µs per step where a 9 s one averaged
+29–32 µs (N = 256), so a short stretch against a long RKC cycle biases the ratio
+against RKC by up to 1.5×.
+
 ``--stage-cost`` instead measures the cost of one RKC force evaluation at N = 1000
 against a step of the one-thread numba loop of ``reference_step.py`` (issue 15 item 5),
 interleaved; run it on one core with one XLA thread::
@@ -132,6 +140,7 @@ def cycles_of(integrator, s0, system, lp, omega, dt, cycles, atol=1e-8):
     G, wall, nfev, stats = [], 0.0, 0, {}
     walls, nfevs = [], []  # per cycle
     for _ in range(cycles):
+        last_start = (state, acc)
         before = {f: int(getattr(state, f, jnp.zeros(1))[0])
                   for f in ("nfev", "accepted", "rejected")}
         t = time.perf_counter()
@@ -152,6 +161,8 @@ def cycles_of(integrator, s0, system, lp, omega, dt, cycles, atol=1e-8):
         acc = A.reset_stress(acc)
     stats["all_cycles"] = {"wall": sum(walls), "nfev": sum(nfevs), "walls": walls,
                            "nfevs": nfevs}
+    # the last cycle again, from its start (paired timing against Euler: paired_ratio)
+    stats["rerun_last"] = lambda: _timed(entry[0], *last_start, system, n)
     return np.array(G), wall, nfev, n, stats, entry[1]
 
 
@@ -174,6 +185,42 @@ def euler_cycles(s0, system, lp, omega, dt, cycles, spec, cache):
         path.write_text(json.dumps(dict(G=G.tolist(), wall_s=stats["all_cycles"]["wall"],
                                         n_step=n, packing=spec)))
     return G, stats["all_cycles"]["wall"]
+
+
+def _timed(fn, state, acc, system, nsteps):
+    t = time.perf_counter()
+    jax.block_until_ready(fn(state, acc, system, nsteps)[0].s)
+    return time.perf_counter() - t
+
+
+def euler_stretch(s0, system, lp, omega, dt, steps):
+    """A function timing ``min(steps, n_step)`` Euler steps from rest through the engine
+    chunk (compiled once), returning seconds per step."""
+    cfg = R.make_config(float(system.gamma0[0]), omega, samples=1, dt=dt, cycles=1,
+                        integrator="euler")
+    osc = R.oscillation(omega, dt, 1)
+    n, dte = osc.steps_per_cycle, osc.dt_eff
+    steps = min(steps, n)
+    state = R._factory(cfg)(n, dte, lp, cfg).init(s0, system)
+    acc = A.init(1, s0.shape[1], lp.capacity, cfg.K)
+    entry = chunk_for(cfg, n, dte, lp)
+    _warm(entry, state, acc, system, 64)
+    return lambda: _timed(entry[0], state, acc, system, steps) / steps
+
+
+def paired_ratio(rerun_last, euler_per_step, n_step, reps):
+    """Less wall time per cycle, timed in pairs: each repetition times Euler's stretch
+    and then RKC's last cycle (rerun from its start) back to back; returns the median of
+    ``n_step · t_Euler / t_RKC`` over the pairs and the lists. On a shared machine the
+    load moves both by 2× between minutes, so a pair measured within seconds of each
+    other is the ratio the load cancels in best."""
+    te, tr = [], []
+    for _ in range(reps):
+        te.append(euler_per_step())
+        tr.append(rerun_last())
+    ratios = [n_step * a / b for a, b in zip(te, tr)]
+    return float(np.median(ratios)), dict(euler_us_per_step=[a * 1e6 for a in te],
+                                          rkc_s=tr, ratios=ratios)
 
 
 def euler_step_time(s0, system, lp, omega, dt, steps):
@@ -236,6 +283,10 @@ def bench_row(packing, g0, omega, args, spec="ref"):
                    err_rkc=np.abs(G[-1] - lim).tolist(), err_euler=None,
                    tight_fev_per_cycle=tight[2])
     row["G_ref"] = np.asarray(lim).tolist()
+    if args.paired:
+        ep = euler_stretch(s0, system, lp, omega, 0.05, args.euler_steps)
+        row["wall_ratio_paired"], row["paired"] = paired_ratio(stats["rerun_last"], ep, n,
+                                                               args.paired)
     # the same cycle at other tolerances, against the same reference: the cost of accuracy
     row["extra_atol"] = []
     for atol in args.extra_atol:
@@ -246,6 +297,9 @@ def bench_row(packing, g0, omega, args, spec="ref"):
             wall_ratio=te * n / wall_a, err_rkc=np.abs(Ga[-1] - lim).tolist(),
             fev_ratio_all=n * args.cycles / st_a["all_cycles"]["nfev"],
             wall_ratio_all=te * n * args.cycles / st_a["all_cycles"]["wall"]))
+        if args.paired:
+            r, d = paired_ratio(st_a["rerun_last"], ep, n, args.paired)
+            row["extra_atol"][-1].update(wall_ratio_paired=r, paired=d)
     return row
 
 
@@ -291,12 +345,14 @@ def stage_cost(packing, args):
         def stage(i, sc):
             ym1, ym2, prev, tog, bad = sc
             j = 2 + jnp.mod(i, stages - 1)
-            g = sys1.gamma0 * 1e-3 * co[4, j - 1]
+            cj = jax.lax.optimization_barrier(jnp.stack(  # as rkc's stage does
+                [1.0 - co[0, j] - co[1, j], co[0, j], co[1, j], co[2, j] * h, co[3, j] * h,
+                 sys1.gamma0 * 1e-3 * co[4, j - 1]]))
+            g = cj[5]
             e = rkc.evaluate(ym1, pl, sys1, g)
             tog = tog + (e.contact != prev).astype(jnp.int32)
             bad = bad | P.needs_rebuild(pl, ym1, sys1.L, g, lp.r_cut, lp.skin)
-            yj = ((1.0 - co[0, j] - co[1, j]) * y0 + co[0, j] * ym1 + co[1, j] * ym2
-                  + co[2, j] * h * e.v + co[3, j] * h * f0)
+            yj = cj[0] * y0 + cj[1] * ym1 + cj[2] * ym2 + cj[3] * e.v + cj[4] * f0
             return yj, ym1, e.contact, tog, bad
 
         y1 = y0 + co[2, 1] * h * f0
@@ -363,6 +419,9 @@ def main():
                     help="folder for the Euler cycles of the Δt → 0 limit (reused)")
     ap.add_argument("--stage-cost", action="store_true")
     ap.add_argument("--reps", type=int, default=5)
+    ap.add_argument("--paired", type=int, default=0, metavar="R",
+                    help="also time the last cycle R more times, each right after an Euler "
+                         "stretch, and report the median paired ratio (wall_ratio_paired)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     print(f"# load: {os.getloadavg()}", flush=True)

@@ -372,14 +372,19 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
 
             def stage(j, sc):
                 ym1, ym2, prev, tog, bad = sc
-                g = gamma_at(u_at(c.tau + co[4, j - 1] * h))
+                # the stage's scalars, materialised: fused into the (N, 2) update, their
+                # dynamic slices of the coefficient table were recomputed per element
+                # (10 % of a stage at N = 1000; the same arithmetic, the same bits)
+                cj = jax.lax.optimization_barrier(jnp.stack(
+                    [1.0 - co[0, j] - co[1, j], co[0, j], co[1, j], co[2, j] * h,
+                     co[3, j] * h, gamma_at(u_at(c.tau + co[4, j - 1] * h))]))
+                g = cj[5]
                 e = evaluate(ym1, st.pairs, sys1, g)
                 if stage_contacts:
                     tog = tog + (e.contact != prev).astype(jnp.int32)
                     prev = e.contact
                 bad = bad | P.needs_rebuild(st.pairs, ym1, sys1.L, g, lp.r_cut, lp.skin)
-                yj = ((1.0 - co[0, j] - co[1, j]) * y0 + co[0, j] * ym1 + co[1, j] * ym2
-                      + co[2, j] * h * e.v + co[3, j] * h * f0)
+                yj = cj[0] * y0 + cj[1] * ym1 + cj[2] * ym2 + cj[3] * e.v + cj[4] * f0
                 return yj, ym1, prev, tog, bad
 
             ys, _, prev, tog, bad = jax.lax.fori_loop(
