@@ -54,7 +54,10 @@ Branches: the per-step branches (list rebuild, ρ probe, measured-cycle sums) ta
 return only the arrays they change; the accepted step's stress sums, state and FSAL
 evaluation are computed every step and kept with a select (they are small), rather than
 an accept/reject branch carrying the whole state (suspected of copying it; measured, the
-two forms cost the same within the noise of a loaded machine).
+two forms cost the same within the noise of a loaded machine). A stage's scalars
+(coefficients × h, its strain) pass through ``jax.lax.optimization_barrier``: fused into
+the (N, 2) update, their dynamic slices of the coefficient table were recomputed per
+element (docs/integrators.md, "Cost of a stage").
 
 Observables on variable steps (per accepted step from ``t_a`` to ``t_b``; docs/integrators.md):
 
