@@ -212,8 +212,8 @@ def paired_ratio(rerun_last, euler_per_step, n_step, reps):
     """Less wall time per cycle, timed in pairs: each repetition times Euler's stretch
     and then RKC's last cycle (rerun from its start) back to back; returns the median of
     ``n_step · t_Euler / t_RKC`` over the pairs and the lists. On a shared machine the
-    load moves both by 2× between minutes, so a pair measured within seconds of each
-    other is the ratio the load cancels in best."""
+    load moves both by up to 2× from one minute to the next; the ratio of two timings
+    taken back to back is the one it disturbs least."""
     te, tr = [], []
     for _ in range(reps):
         te.append(euler_per_step())
