@@ -194,8 +194,9 @@ def _timed(fn, state, acc, system, nsteps):
 
 
 def euler_stretch(s0, system, lp, omega, dt, steps):
-    """A function timing ``min(steps, n_step)`` Euler steps from rest through the engine
-    chunk (compiled once), returning seconds per step."""
+    """``(time_it, n_step, compile_s)``: ``time_it()`` runs ``min(steps, n_step)`` Euler
+    steps from rest through the engine chunk (compiled once) and returns seconds per
+    step."""
     cfg = R.make_config(float(system.gamma0[0]), omega, samples=1, dt=dt, cycles=1,
                         integrator="euler")
     osc = R.oscillation(omega, dt, 1)
@@ -205,7 +206,7 @@ def euler_stretch(s0, system, lp, omega, dt, steps):
     acc = A.init(1, s0.shape[1], lp.capacity, cfg.K)
     entry = chunk_for(cfg, n, dte, lp)
     _warm(entry, state, acc, system, 64)
-    return lambda: _timed(entry[0], state, acc, system, steps) / steps
+    return (lambda: _timed(entry[0], state, acc, system, steps) / steps), n, entry[1]
 
 
 def paired_ratio(rerun_last, euler_per_step, n_step, reps):
@@ -224,20 +225,10 @@ def paired_ratio(rerun_last, euler_per_step, n_step, reps):
 
 
 def euler_step_time(s0, system, lp, omega, dt, steps):
-    """Seconds per Euler step over ``min(steps, n_step)`` steps from rest."""
-    cfg = R.make_config(float(system.gamma0[0]), omega, samples=1, dt=dt, cycles=1,
-                        integrator="euler")
-    osc = R.oscillation(omega, dt, 1)
-    n, dte = osc.steps_per_cycle, osc.dt_eff
-    steps = min(steps, n)
-    state = R._factory(cfg)(n, dte, lp, cfg).init(s0, system)
-    acc = A.init(1, s0.shape[1], lp.capacity, cfg.K)
-    entry = chunk_for(cfg, n, dte, lp)
-    _warm(entry, state, acc, system, 64)
-    t = time.perf_counter()
-    out = entry[0](state, acc, system, steps)
-    jax.block_until_ready(out[0].s)
-    return (time.perf_counter() - t) / steps, n, entry[1]
+    """Seconds per Euler step over ``min(steps, n_step)`` steps from rest, n_step and
+    the chunk's compilation time."""
+    time_it, n, compile_s = euler_stretch(s0, system, lp, omega, dt, steps)
+    return time_it(), n, compile_s
 
 
 def richardson_affordable(omega, min_omega):
@@ -284,7 +275,7 @@ def bench_row(packing, g0, omega, args, spec="ref"):
                    tight_fev_per_cycle=tight[2])
     row["G_ref"] = np.asarray(lim).tolist()
     if args.paired:
-        ep = euler_stretch(s0, system, lp, omega, 0.05, args.euler_steps)
+        ep = euler_stretch(s0, system, lp, omega, 0.05, args.euler_steps)[0]
         row["wall_ratio_paired"], row["paired"] = paired_ratio(stats["rerun_last"], ep, n,
                                                                args.paired)
     # the same cycle at other tolerances, against the same reference: the cost of accuracy
