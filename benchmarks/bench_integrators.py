@@ -336,15 +336,12 @@ def stage_cost(packing, args):
         def stage(i, sc):
             ym1, ym2, prev, tog, bad = sc
             j = 2 + jnp.mod(i, stages - 1)
-            cj = jax.lax.optimization_barrier(jnp.stack(  # as rkc's stage does
-                [1.0 - co[0, j] - co[1, j], co[0, j], co[1, j], co[2, j] * h, co[3, j] * h,
-                 sys1.gamma0 * 1e-3 * co[4, j - 1]]))
+            cj = rkc.stage_scalars(co, j, h, sys1.gamma0 * 1e-3 * co[4, j - 1])
             g = cj[5]
             e = rkc.evaluate(ym1, pl, sys1, g)
             tog = tog + (e.contact != prev).astype(jnp.int32)
             bad = bad | P.needs_rebuild(pl, ym1, sys1.L, g, lp.r_cut, lp.skin)
-            yj = cj[0] * y0 + cj[1] * ym1 + cj[2] * ym2 + cj[3] * e.v + cj[4] * f0
-            return yj, ym1, e.contact, tog, bad
+            return rkc.stage_update(cj, y0, ym1, ym2, e.v, f0), ym1, e.contact, tog, bad
 
         y1 = y0 + co[2, 1] * h * f0
         return jax.lax.fori_loop(0, nstage, stage, (y1, y0, contact,

@@ -166,6 +166,21 @@ def coefficient_table(s_max: int = S_MAX) -> np.ndarray:
     return tab
 
 
+def stage_scalars(co, j, h, gamma):
+    """Stage ``j``'s scalars ``(1 − μj − νj, μj, νj, μ̃j h, γ̃j h, γ)`` (``co``: the
+    ``(5, s_max + 1)`` coefficients of the step's stage count), materialised by an
+    optimisation barrier: fused into the (N, 2) update, their dynamic slices of the
+    table were recomputed per element (10 % of a stage at N = 1000)."""
+    return jax.lax.optimization_barrier(jnp.stack(
+        [1.0 - co[0, j] - co[1, j], co[0, j], co[1, j], co[2, j] * h, co[3, j] * h, gamma]))
+
+
+def stage_update(cj, y0, ym1, ym2, fm1, f0):
+    """``Yj = (1−μj−νj) Y0 + μj Y_{j−1} + νj Y_{j−2} + μ̃j h f(Y_{j−1}) + γ̃j h f(Y0)``
+    from :func:`stage_scalars` ``cj``; arrays ``(N, 2)``."""
+    return cj[0] * y0 + cj[1] * ym1 + cj[2] * ym2 + cj[3] * fm1 + cj[4] * f0
+
+
 def stages_for(h, rho):
     """``s = 1 + ⌊√(1 + 1.54 h ρ)⌋`` (≥ 2)."""
     return jnp.maximum(2, 1 + jnp.floor(jnp.sqrt(1.0 + 1.54 * h * rho)).astype(jnp.int32))
@@ -375,20 +390,14 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
 
             def stage(j, sc):
                 ym1, ym2, prev, tog, bad = sc
-                # the stage's scalars, materialised: fused into the (N, 2) update, their
-                # dynamic slices of the coefficient table were recomputed per element
-                # (10 % of a stage at N = 1000; the same arithmetic, the same bits)
-                cj = jax.lax.optimization_barrier(jnp.stack(
-                    [1.0 - co[0, j] - co[1, j], co[0, j], co[1, j], co[2, j] * h,
-                     co[3, j] * h, gamma_at(u_at(c.tau + co[4, j - 1] * h))]))
+                cj = stage_scalars(co, j, h, gamma_at(u_at(c.tau + co[4, j - 1] * h)))
                 g = cj[5]
                 e = evaluate(ym1, st.pairs, sys1, g)
                 if stage_contacts:
                     tog = tog + (e.contact != prev).astype(jnp.int32)
                     prev = e.contact
                 bad = bad | P.needs_rebuild(st.pairs, ym1, sys1.L, g, lp.r_cut, lp.skin)
-                yj = cj[0] * y0 + cj[1] * ym1 + cj[2] * ym2 + cj[3] * e.v + cj[4] * f0
-                return yj, ym1, prev, tog, bad
+                return stage_update(cj, y0, ym1, ym2, e.v, f0), ym1, prev, tog, bad
 
             ys, _, prev, tog, bad = jax.lax.fori_loop(
                 2, ns + 1, stage, (y1, y0, ev.contact, tog0, jnp.asarray(False)))
