@@ -187,7 +187,7 @@ def test_toy_residual_loss_tables_and_energy_balance(tmp_path):
 
 @pytest.mark.slow
 def test_separate_sweep_part_is_joined_for_the_figures(tmp_path):
-    """medium's sweep lives in two files (the ω run's φ0 groups and the rest): the figures
+    """medium's sweep lives in several files (the ω run's φ0 groups, one part per other φ): the figures
     see one run holding every group once, with each file's numbers unchanged."""
     from jamshear.reproduce.pipeline import _ensure
     from jamshear.result import read_run
@@ -195,7 +195,7 @@ def test_separate_sweep_part_is_joined_for_the_figures(tmp_path):
     r = dataclasses.replace(_toy(), gamma0=(0.01, 0.02), separate_sweep=True)
     jobs = RP.plan(r)
     parts = [j for j in jobs if "sweep" in j.kinds]
-    assert len(parts) == 2 and {j.part for j in parts} == {"", "sweep"}
+    assert {j.part for j in parts} == {""} | {f"sweep_phi{p:g}" for p in r.phis}
     out = tmp_path / "toy"
     res = RP.reproduce(recipe=r, out=out, figures=["fig2_storage", "fig3_loss"],
                        log=lambda *a: None)

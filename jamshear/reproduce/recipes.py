@@ -108,7 +108,7 @@ class Recipe:
     # (strain steps per cycle: convergence of the AQS limit); yield_N = 0 plans no yield
     # runs (brackets from the sweep); the underdamped runs may have their own N, samples
     # and n_c; separate_sweep puts the sweep groups that an ω run does not already hold
-    # into a job of their own (resumable parts; the figures join them again).
+    # into jobs of their own, one per φ (resumable parts; the figures join them again).
     aqs_cycles: int | None = None  # default: omega_cycles (of the lowest ω)
     aqs_gamma0: tuple | None = None  # default: the omega_gamma0 ≥ 1e-3
     underdamped_N: int | None = None  # default: N
@@ -249,18 +249,22 @@ def plan(recipe: Recipe) -> list[Job]:
     jobs = [Job(["omega"], r.N, w, r.cycles_at(w), r.samples,
                 [(phi0, g) for g in r.omega_gamma0], **od) for w in r.omegas]
     sweep = [(p, g) for p in r.phis for g in r.gamma0]
-    part = ""
     if r.separate_sweep:
+        # the groups an ω run already holds stay there; the rest go into one part per φ
+        # (its own file and checkpoint: a part finishes in under an hour of one core, so
+        # a session that cannot run the whole sweep still commits whole parts)
         held = {g for j in jobs if j.omega == r.omega and j.cycles == r.cycles
                 for g in j.groups}
-        sweep = [x for x in sweep if x not in held]
-        part = "sweep"
         for j in jobs:
             if j.omega == r.omega and j.cycles == r.cycles:
                 j.kinds.append("sweep")
-    if sweep:
-        jobs.insert(0 if not r.separate_sweep else len(jobs),
-                    Job(["sweep"], r.N, r.omega, r.cycles, r.samples, sweep, part=part, **od))
+        for p in r.phis:
+            grp = [x for x in sweep if x[0] == p and x not in held]
+            if grp:
+                jobs.append(Job(["sweep"], r.N, r.omega, r.cycles, r.samples, grp,
+                                part=f"sweep_phi{p:g}", **od))
+    elif sweep:
+        jobs.insert(0, Job(["sweep"], r.N, r.omega, r.cycles, r.samples, sweep, **od))
     if r.yield_N:
         jobs.append(Job(["yield"], r.yield_N, r.omega, r.yield_cycles, r.yield_samples,
                         [(p, g) for p in r.phis for g in r.yield_gamma0], **od))
