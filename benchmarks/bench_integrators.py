@@ -5,7 +5,7 @@ on one sample, in the same process, interleaved (Euler, RKC, Euler), starting fr
 Packings (``--packing``, several allowed): ``ref`` (the shared reference packing, N = 256,
 φ = 0.87), ``prepare:N`` (``jamshear.packing.prepare(N, 0.87, seed=1)``, made at run time,
 nothing cached), or a file the user passes (``.npz`` with positions, diameters, L, or a
-``jamshear prepare`` packing file: its sample 0).
+``jamshear prepare`` packing file: its sample 0, or sample k as ``FILE.h5@k``).
 
 * Euler: ``--euler-steps`` steps (default 10 000, or one cycle if shorter) timed before
   and after the RKC cycle, the faster taken, and scaled to a cycle (``n_step =
@@ -90,8 +90,10 @@ def load_packing(spec: str):
         return np.asarray(d["positions"]), np.asarray(d["diameters"]), float(d["L"])
     from jamshear.io import read_packings
 
-    pk, _ = read_packings(spec)
-    return pk.positions[0], pk.diameters[0], float(pk.box_size[0])
+    path, _, k = spec.partition("@")  # FILE.h5@k: sample k of a packing file (default 0)
+    k = int(k or 0)
+    pk, _ = read_packings(path)
+    return pk.positions[k], pk.diameters[k], float(pk.box_size[k])
 
 
 def setup(packing, g0):
@@ -172,7 +174,9 @@ def euler_cycles(s0, system, lp, omega, dt, cycles, spec, cache):
     at ω ≤ 1e-4 costs 10⁷–10⁸ Euler steps, and it does not change with the RKC code."""
     path = None
     if cache:
-        tag = Path(spec).stem if spec not in ("ref",) else "ref"
+        path_, _, k = spec.partition("@")
+        tag = (Path(path_).stem + (f"_s{k}" if k and k != "0" else "")
+               if spec not in ("ref",) else "ref")
         name = f"euler_{tag}_g{float(system.gamma0[0]):g}_w{omega:g}_dt{dt:g}.json"
         path = Path(cache) / name
         if path.exists():

@@ -12,7 +12,7 @@ Per N, in a fresh subprocess (so that its peak RSS is its own), one XLA thread:
   depends on the density, not on force balance;
 * ``build``: one ``pairs.build_fn`` with ``skin = 0.3`` (the time loops' rule), cell
   search (``method="cells"``) and, up to ``--dense-max``, the dense search, checked equal;
-* ``force``: one force evaluation (``kernels.pair_pass_complex``, what a time step costs);
+* ``force``: one force evaluation (``energy.pair_pass_complex``, what a time step costs);
 * ``step``: one overdamped Euler step including the rebuild test (no rebuild);
 * ``rss``: peak resident memory of the subprocess (``resource.getrusage``).
 
@@ -65,7 +65,8 @@ def worker(n: int, dense_max: int, jaxmd: bool, seed: int = 0) -> dict:
     import numpy as np
     jax.config.update("jax_enable_x64", True)
     from jamshear import pairs as P, packing
-    from jamshear.dynamics import kernels, overdamped as OD
+    from jamshear import energy as E
+    from jamshear.dynamics import overdamped as OD
 
     d = np.asarray(packing.bidisperse_diameters(n))
     L = float(packing.box_side(d, PHI))
@@ -86,7 +87,7 @@ def worker(n: int, dense_max: int, jaxmd: bool, seed: int = 0) -> dict:
         ref = dense(s)
         out["same_as_dense"] = all(bool(jnp.array_equal(a, b)) for a, b in zip(pl, ref))
         out["build_dense"] = _median_time(dense, s, reps=3)
-    force = jax.jit(lambda s, pl: kernels.pair_pass_complex(s, pl, L, 0.0, 1.0)[0])
+    force = jax.jit(lambda s, pl: E.pair_pass_complex(s, pl, L, 0.0, 1.0)[0])
     out["force"] = _median_time(force, s, pl, reps=20)
 
     lp = OD.ListParams(r_cut, SKIN, cap)

@@ -13,7 +13,7 @@ variants and the reference *interleaved* (every repetition times each once), the
 repetition of each reported, and the ratio also as the median of the per-repetition
 ratios (``paired``), which a slow spell of the shared machine moves least.
 ``shipped`` is the stepper as shipped (its pair pass is
-``jamshear.dynamics.kernels.pair_pass_complex``); ``plain`` the same stepper with that
+``jamshear.energy.pair_pass_complex``); ``plain`` the same stepper with that
 pass replaced by the plain one built on ``jamshear.energy`` (``overdamped.pair_pass``),
 to show what the kernel buys (``--variant both``). The reference (``reference_step.py``)
 advances sample 0 of the same batch from the same state with the same pair list;
@@ -63,7 +63,6 @@ from jamshear import energy as E  # noqa: E402
 from jamshear import packing as PK  # noqa: E402
 from jamshear import pairs as P  # noqa: E402
 from jamshear import engine as EN  # noqa: E402
-from jamshear.dynamics import kernels  # noqa: E402
 from jamshear.dynamics import overdamped as OD  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
@@ -99,7 +98,7 @@ def batch(r, d, L, b: int, seed: int = 1):
 def stepper_with(variant: str):
     """The stepper as shipped, or (``"plain"``) with its pair pass swapped for the plain
     ``overdamped.pair_pass`` while tracing."""
-    saved = kernels.pair_pass_complex
+    saved = E.pair_pass_complex
 
     def plain(s, pairs, L, gamma, k):
         force, sigma, contact = OD.pair_pass(s, pairs, L, gamma, k)
@@ -108,11 +107,11 @@ def stepper_with(variant: str):
         return (jax.lax.complex(force[..., 0], force[..., 1]), sigma, contact, pair_sigma)
 
     if variant == "plain":
-        kernels.pair_pass_complex = plain
+        E.pair_pass_complex = plain
     try:
         yield
     finally:
-        kernels.pair_pass_complex = saved
+        E.pair_pass_complex = saved
 
 
 def loop_fn(stepper, steps: int):

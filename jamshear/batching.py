@@ -16,7 +16,7 @@ these ways and give the same numbers (to round-off in the summation order):
 
 Which one a run uses is decided by the engine (:mod:`jamshear.engine`): the step order
 (:func:`default_order`) and the pair pass's batch mode (:func:`default_mode`) follow the
-device platform. The lower layers (pairs, energy, kernels, steppers) take a batch and
+device platform. The lower layers (pairs, energy, steppers) take a batch and
 call these helpers; none of them chooses a mechanism on its own.
 """
 

@@ -7,6 +7,11 @@ pure JAX (jit / vmap / grad). A batch is treated as one system with offset indic
 (gathers with batch dimensions, one flattened scatter-add), which measures faster than
 ``vmap`` of a scatter.
 
+Two pair passes: :func:`pair_pass`, the plain, differentiable one (the tests'
+reference), and :func:`pair_pass_complex`, the same formulas as the steppers' tuned
+kernel (forces as ``F_x + i F_y``; the last section of this module says what makes it
+faster); tests/test_kernels.py holds them equal to round-off.
+
 Signs. ``σ = (1/L²) Σ_{i<j} x_ij y_ij U'(r_ij)/r_ij`` (paper Eq. 6) equals
 ``(1/L²) ∂U/∂γ`` at fixed ``s`` and grows with γ. The pressure is the virial
 ``P = −(1/2L²) Σ_{i<j} r_ij U'(r_ij)`` (positive when compressed).
@@ -18,10 +23,11 @@ import math
 
 import jax
 import jax.numpy as jnp
+from jax import lax
 
 from jamshear import batching
 from jamshear.pairs import PairList
-from jamshear.space import minimum_image
+from jamshear.space import minimum_image, minimum_image_xy
 
 Array = jnp.ndarray
 
@@ -93,9 +99,8 @@ def forces(s, pairs: PairList, L, gamma, k=1.0) -> Array:
 
 def pair_pass(s, pairs: PairList, L, gamma, k=1.0):
     """Forces, stress and contacts in one pass over the pairs: the plain reference path
-    (differentiable; the steppers use the equal but faster
-    :func:`jamshear.dynamics.kernels.pair_pass_complex`, checked against this one in
-    tests/test_kernels.py).
+    (differentiable; the steppers use the equal but faster :func:`pair_pass_complex`,
+    checked against this one in tests/test_kernels.py).
 
     ``F_i = Σ_j k (d_ij − r_ij) r̂_ij`` as :func:`forces`, ``σ = (1/L²) Σ_{i<j} x_ij y_ij
     U'(r_ij)/r_ij`` as :func:`shear_stress` (Eq. 6). Returns ``(F (..., N, 2)`` lab-frame
@@ -184,3 +189,151 @@ def contact_number(contact, pairs: PairList, n: int):
     n_r = jnp.sum(ratt, axis=-1)
     z = 2.0 * n_c / jnp.maximum(n - n_r, 1)
     return z, n_r, n_c
+
+# ---------------------------------------------------------------- the fast pair pass
+#
+# The steppers' pair pass (drop-in for :func:`pair_pass`, the plain reference path;
+# measured in ``benchmarks/bench_step.py``).
+#
+# Same physics, same outputs: for every listed pair ``i < j`` the Lees–Edwards separation
+# (:func:`jamshear.space.minimum_image`: ``Δs_y ← Δs_y − round Δs_y``,
+# ``u = Δs_x + γ Δs_y``, ``u ← u − round u``, ``r_ij = L (u, Δs_y)``), the harmonic force
+# ``f_ij = k (d_ij − r) r_ij / r`` on ``i`` (``−f_ij`` on ``j``) for ``r < d_ij``, and the
+# stress ``σ = (1/L²) Σ_{i<j} x_ij y_ij U'(r)/r = −(1/L²) Σ f_x y`` (paper Eq. 6).
+#
+# What makes it faster on CPU (XLA), measured at N = 1000 (see benchmarks/README.md):
+#
+# * per-component gathers from flat ``(N,)`` arrays of ``s_x``, ``s_y`` instead of
+#   ``take_along_axis`` on ``(N, 2)`` (a generic gather with batch dimensions);
+# * the pair force travels as one complex number ``f_x + i f_y``: one scatter per side
+#   instead of two, and the ``j`` side is subtracted in place from the ``i`` side's result
+#   (``scatter_sub`` on the output of the first scatter: no second zero buffer, no extra
+#   pass to subtract two ``(N,)`` arrays);
+# * the square root and the division share one loop: ``c = k (d_ij − r)/r`` is formed
+#   *before* the contact test, which then reads ``c > 0`` (the sign of ``c`` is the sign of
+#   ``δ = d_ij − r`` for ``k > 0``, ``r > 0``), so ``r`` has a single consumer. With the
+#   test on ``δ`` (the plain path's form) XLA:CPU (jax 0.10) gives the division a fusion of
+#   its own, and emits that small fusion through a path that round-trips every vector
+#   through the stack (~7 µs for 3456 divisions, against ~2 µs for a division fused into
+#   the square root's loop); this change alone took the pair pass from 32.8 to 25.6 µs
+#   (N = 1000, 3456 slots, same process, interleaved);
+# * gathers and scatters promise in-bounds indices (all list slots, padding included,
+#   point at particles ``0..N−1``) and the ``i`` side declares its indices sorted;
+# * on CPU a batch is processed one sample at a time (``lax.map``): each sample's pair
+#   data stay in cache, which measures faster than one flattened system (N = 1000, B = 8:
+#   24.2 against 28.8 µs per sample for the pair pass); on other backends the batch is one
+#   flattened system (:func:`pair_pass_complex`, ``batch_mode``).
+#
+# The contact test and the force are evaluated as in the plain path (``r = sqrt(r²)``,
+# ``c = k δ / r`` with ``δ = d_ij − r``, in contact iff ``δ > 0``, i.e. iff ``c > 0`` as long
+# as ``k δ`` does not underflow, ``k δ > 1e-308``); only the summation order of the
+# per-particle forces differs (round-off, ≤ 1e-13 relative, tested in
+# ``tests/test_kernels.py``).
+
+_IN_BOUNDS = lax.GatherScatterMode.PROMISE_IN_BOUNDS
+_GATHER = lax.GatherDimensionNumbers(offset_dims=(), collapsed_slice_dims=(0,),
+                                     start_index_map=(0,))
+_SCATTER = lax.ScatterDimensionNumbers(update_window_dims=(), inserted_window_dims=(0,),
+                                       scatter_dims_to_operand_dims=(0,))
+
+
+def _take(x, idx, sorted_: bool = False):
+    """``x[idx]`` for 1-D ``x`` and in-range ``idx (P,)``."""
+    return lax.gather(x, idx[:, None], _GATHER, (1,), indices_are_sorted=sorted_,
+                      mode=_IN_BOUNDS)
+
+
+def _add_at(n: int, idx, values, sorted_: bool = False):
+    """``zeros(n).at[idx].add(values)`` for in-range ``idx (P,)``."""
+    out = jnp.zeros((n,), values.dtype)
+    return lax.scatter_add(out, idx[:, None], values, _SCATTER, indices_are_sorted=sorted_,
+                           mode=_IN_BOUNDS)
+
+
+def _pair_core(s, i, j, mask, dij, L, gamma, k):
+    """Forces ``(N,)`` complex, ``f_x y (P,)`` and contacts ``(P,)`` of one system
+    ``s (N, 2)``; ``L, γ, k`` scalars or per-pair ``(P,)``."""
+    n = s.shape[0]
+    sx, sy = s[:, 0], s[:, 1]
+    dx, dy = minimum_image_xy(_take(sx, i, True) - _take(sx, j),
+                              _take(sy, i, True) - _take(sy, j), L, gamma)
+    r = jnp.sqrt(jnp.where(mask, dx * dx + dy * dy, 1.0))
+    c = k * (dij - r) / r  # −U'(r)/r where δ = d_ij − r > 0; its sign is the sign of δ
+    contact = mask & (c > 0)
+    coef = jnp.where(contact, c, 0.0)
+    f = lax.complex(coef * dx, coef * dy)
+    force = lax.scatter_sub(_add_at(n, i, f, True), j[:, None], f, _SCATTER,
+                            mode=_IN_BOUNDS)
+    return force, f.real * dy, contact
+
+
+def _pair_pass_one(s, i, j, mask, dij, L, gamma, k):
+    """One sample: ``s (N, 2)``, pair arrays ``(P,)``, scalars ``L, γ, k``."""
+    force, fx_y, contact = _pair_core(s, i, j, mask, dij, L, gamma, k)
+    return force, -jnp.sum(fx_y) / L**2, contact, -fx_y / L**2
+
+
+def _pair_pass_flat(s, i, j, mask, dij, L, gamma, k):
+    """A batch ``s (B, N, 2)``, pairs ``(B, P)``, ``L, γ, k (B,)`` as one system of B·N
+    particles (indices offset by ``b N``; each sample's pairs keep their own box)."""
+    nb, n = s.shape[:2]
+    p = i.shape[-1]
+    per_pair = [jnp.broadcast_to(x[:, None], (nb, p)).reshape(-1) for x in (L, gamma, k)]
+    force, fx_y, contact = _pair_core(s.reshape(nb * n, 2), batching.offset_indices(i, n),
+                                      batching.offset_indices(j, n), mask.reshape(-1),
+                                      dij.reshape(-1), *per_pair)
+    fx_y = fx_y.reshape(nb, p)
+    L2 = (L**2)[:, None]
+    return (force.reshape(nb, n), -jnp.sum(fx_y, axis=-1) / L2[:, 0], contact.reshape(nb, p),
+            -fx_y / L2)
+
+
+def pair_pass_complex(s, pairs: PairList, L, gamma, k, batch_mode: str | None = None):
+    """The engine's pair pass: :func:`pair_pass` with the forces as complex numbers ``F_x + i F_y``, shape
+    ``(..., N)`` (what the stepper consumes: no ``(..., N, 2)`` copy in between), and a
+    fourth output, the per-pair stress ``σ_p = x y U'(r)/(r L²) = −f_x y/L²``
+    ``(..., P)`` (Eq. 6 before the pair sum; XLA drops it where it is not used).
+
+    ``batch_mode`` (several samples): ``"map"`` runs the samples one after the other
+    (``lax.map``; measured faster on CPU: each sample's data stay in cache), ``"flat"``
+    treats the batch as one system with offset indices (one set of large kernels: what
+    an accelerator wants — chosen there by default, but not measured, as no GPU was lent
+    to this project yet; same numbers as ``"map"`` to round-off, tested). Default:
+    :func:`jamshear.batching.default_mode` (``"map"`` on the CPU backend, ``"flat"`` on
+    any other).
+    """
+    batch_mode = batching.check_mode(batch_mode)
+    s = jnp.asarray(s)
+    batch = s.shape[:-2]
+    n, p = s.shape[-2], pairs.i.shape[-1]
+    nb = math.prod(batch)
+    per_sample = [jnp.broadcast_to(jnp.asarray(x, s.dtype), batch).reshape(nb)
+                  for x in (L, gamma, k)]
+    args = (s.reshape(nb, n, 2), pairs.i.reshape(nb, p), pairs.j.reshape(nb, p),
+            pairs.mask.reshape(nb, p), pairs.dij.reshape(nb, p), *per_sample)
+    if nb == 1:
+        force, sigma, contact, pair_sigma = _pair_pass_one(*(a[0] for a in args))
+    elif batch_mode == "flat":
+        force, sigma, contact, pair_sigma = _pair_pass_flat(*args)
+    else:
+        force, sigma, contact, pair_sigma = batching.map_over_batch(
+            lambda a: _pair_pass_one(*a), args, (nb,))
+    return (force.reshape(batch + (n,)), sigma.reshape(batch), contact.reshape(batch + (p,)),
+            pair_sigma.reshape(batch + (p,)))
+
+
+def pair_pass_fast(s, pairs: PairList, L, gamma, k):
+    """Forces, stress and contacts in one pass over the half pair list (the fast path,
+    equal to :func:`pair_pass` to round-off).
+
+    Args:
+      s: fractional positions ``(..., N, 2)`` (unwrapped).
+      pairs: :class:`~jamshear.pairs.PairList` with pair arrays ``(..., P)``.
+      L, gamma, k: box side [d0], strain, spring constant [k]; shape ``(...)`` or
+        scalars.
+    Returns:
+      ``(F (..., N, 2)`` lab-frame forces [k d0], ``σ (...)`` shear stress [k],
+      ``contact (..., P)`` bool``)`` — as :func:`pair_pass`.
+    """
+    force, sigma, contact, _ = pair_pass_complex(s, pairs, L, gamma, k)
+    return jnp.stack([force.real, force.imag], axis=-1), sigma, contact

@@ -18,7 +18,7 @@ Steppers reach the engine through one interface, :class:`ChunkStepper`:
 
 How the batch is laid out is decided here and only here: the whole batch one step at
 a time (``order="steps"``; inside the pair pass the samples are a ``lax.map`` on CPU or
-one flat system with offset indices elsewhere, :func:`jamshear.dynamics.kernels.
+one flat system with offset indices elsewhere, :func:`jamshear.energy.
 pair_pass_complex`), or each sample through the whole chunk in turn (``"samples"``,
 ``lax.map`` around the step loop: measured faster on one-thread CPU devices, see
 :func:`make_chunk`). Samples never interact (per-sample list rebuilds), so both orders

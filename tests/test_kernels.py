@@ -1,4 +1,4 @@
-"""The fast pair pass (jamshear.dynamics.kernels) against the plain path
+"""The fast pair pass (jamshear.energy.pair_pass_complex) against the plain path
 (jamshear.dynamics.overdamped.pair_pass, built on jamshear.energy)."""
 
 import jax
@@ -6,8 +6,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from jamshear import energy as E
 from jamshear import pairs as P
-from jamshear.dynamics import kernels as K
 from jamshear.dynamics import overdamped as OD
 from tolerances import ROUNDOFF_REL
 
@@ -45,7 +45,7 @@ def _batch(seeds, n=96, phi=0.9, gammas=(0.31, -0.45, 0.0, 0.12)):
 
 def _compare(s, pl, L, g, k):
     F0, sig0, c0 = OD.pair_pass(s, pl, L, g, k)
-    F1, sig1, c1 = jax.jit(K.pair_pass)(s, pl, L, g, k)
+    F1, sig1, c1 = jax.jit(E.pair_pass_fast)(s, pl, L, g, k)
     assert F1.shape == F0.shape and sig1.shape == sig0.shape and c1.shape == c0.shape
     assert F1.dtype == jnp.float64
     np.testing.assert_array_equal(np.asarray(c1), np.asarray(c0))
@@ -87,7 +87,6 @@ def test_two_batch_axes_and_scalar_parameters():
 
 def test_forces_are_the_negative_gradient_of_the_energy():
     """Independent of the plain path: F = −∂U/∂r, with ∂U/∂s = Bᵀ ∂U/∂r."""
-    from jamshear import energy as E
 
     s, d, L, pl = _packing(7, 96, 0.92, -0.21)
     s = jnp.asarray(s)
@@ -96,13 +95,13 @@ def test_forces_are_the_negative_gradient_of_the_energy():
     # ∂U/∂r = B⁻ᵀ ∂U/∂s with B = L [[1, γ], [0, 1]]
     gx = grad_s[:, 0] / L
     gy = (grad_s[:, 1] - gamma * grad_s[:, 0]) / L
-    F, _, _ = K.pair_pass(s, pl, L, gamma, 1.0)
+    F, _, _ = E.pair_pass_fast(s, pl, L, gamma, 1.0)
     scale = float(jnp.max(jnp.abs(F)))
     assert float(jnp.max(jnp.abs(F + jnp.stack([gx, gy], -1)))) <= 1e-12 * scale
 
 
 def test_stepper_with_kernel_matches_plain_stepper(monkeypatch):
-    """The stepper as shipped (kernels.pair_pass_complex) and the same stepper on the
+    """The stepper as shipped (energy.pair_pass_complex) and the same stepper on the
     plain path (overdamped.pair_pass) give one batched trajectory to round-off, rebuilds
     included."""
     s, pl, L, g = _batch([21, 22], phi=0.88)
@@ -131,7 +130,7 @@ def test_stepper_with_kernel_matches_plain_stepper(monkeypatch):
         force, sigma, contact = OD.pair_pass(s, pairs, L, gamma, k)
         return jax.lax.complex(force[..., 0], force[..., 1]), sigma, contact, None
 
-    monkeypatch.setattr(K, "pair_pass_complex", plain)
+    monkeypatch.setattr(E, "pair_pass_complex", plain)
     s1, rebuilt1, sig1 = trajectory()
     assert calls  # the stepper did go through the plain path
     assert int(rebuilt0) >= 1 and int(rebuilt1) == int(rebuilt0)
@@ -159,7 +158,7 @@ def test_contact_test_at_the_contact_distance():
     pl = P.build(s, jnp.asarray(d), L, 0.0, 1.3, 512)
     assert int(pl.count) == n // 2
     F0, sig0, c0 = OD.pair_pass(s, pl, L, 0.0, 1.0)
-    F1, sig1, c1 = K.pair_pass(s, pl, L, 0.0, 1.0)
+    F1, sig1, c1 = E.pair_pass_fast(s, pl, L, 0.0, 1.0)
     np.testing.assert_array_equal(np.asarray(c1), np.asarray(c0))
     np.testing.assert_array_equal(np.asarray(F1), np.asarray(F0))
     c0 = np.asarray(c0)[np.asarray(pl.mask)]
@@ -174,11 +173,10 @@ def test_contact_test_at_the_contact_distance():
 def test_per_pair_stress_of_the_kernel():
     """The kernel's per-pair stress σ_p equals x y U'(r)/(r L²) from the energy module
     (independent formula) to round-off, vanishes off contact, and sums to σ."""
-    from jamshear import energy as E
 
     s, pl, L, g = _batch([31, 32, 33])
     k = jnp.array([1.0, 0.7, 1.3])
-    F, sigma, contact, pair_sigma = jax.jit(K.pair_pass_complex)(s, pl, L, g, k)
+    F, sigma, contact, pair_sigma = jax.jit(E.pair_pass_complex)(s, pl, L, g, k)
     dr, r, du, _, _ = E.pair_terms(s, pl, L, g, k)
     want = np.asarray(dr[..., 0] * dr[..., 1] * du / r / L[:, None] ** 2)
     got = np.asarray(pair_sigma)
@@ -195,8 +193,8 @@ def test_flat_batch_mode_equals_the_sample_map():
     the numbers of the per-sample map to round-off: per-sample boxes, strains and k."""
     s, pl, L, g = _batch([41, 42, 43, 44])
     k = jnp.array([1.0, 0.6, 1.4, 2.0])
-    out_map = jax.jit(lambda *a: K.pair_pass_complex(*a, batch_mode="map"))(s, pl, L, g, k)
-    out_flat = jax.jit(lambda *a: K.pair_pass_complex(*a, batch_mode="flat"))(s, pl, L, g, k)
+    out_map = jax.jit(lambda *a: E.pair_pass_complex(*a, batch_mode="map"))(s, pl, L, g, k)
+    out_flat = jax.jit(lambda *a: E.pair_pass_complex(*a, batch_mode="flat"))(s, pl, L, g, k)
     F0, sig0, c0, ps0 = (np.asarray(x) for x in out_map)
     F1, sig1, c1, ps1 = (np.asarray(x) for x in out_flat)
     np.testing.assert_array_equal(c1, c0)
@@ -207,7 +205,7 @@ def test_flat_batch_mode_equals_the_sample_map():
     # samples differ (else the offsets would not be exercised)
     assert len(set(np.round(sig0, 12))) == 4
     with pytest.raises(ValueError, match="batch_mode"):
-        K.pair_pass_complex(s, pl, L, g, k, batch_mode="vmap")
+        E.pair_pass_complex(s, pl, L, g, k, batch_mode="vmap")
     # the default on this (CPU) backend is the map
     assert jax.default_backend() != "cpu" or np.array_equal(
-        np.asarray(jax.jit(K.pair_pass_complex)(s, pl, L, g, k)[0]), F0)
+        np.asarray(jax.jit(E.pair_pass_complex)(s, pl, L, g, k)[0]), F0)

@@ -23,7 +23,6 @@ from jamshear import batching
 from jamshear import energy as E
 from jamshear import pairs as P
 from jamshear import protocol as PR
-from jamshear.dynamics import kernels
 
 Array = jnp.ndarray
 
@@ -76,7 +75,7 @@ class Stepper(NamedTuple):
 
 
 # the plain reference pair pass (one home: jamshear.energy); the stepper uses the equal
-# but faster jamshear.dynamics.kernels.pair_pass_complex, checked against it in tests
+# but faster jamshear.energy.pair_pass_complex, checked against it in tests
 pair_pass = E.pair_pass
 
 
@@ -135,7 +134,7 @@ def overdamped(n_step: int, dt_eff: float, lp: ListParams) -> Stepper:
         gamma = PR.strain(state.step, n_step, system.gamma0)
         pairs, per_pair, rebuilt = maybe_rebuild(state.pairs, state.s, system, gamma, lp,
                                                  per_pair)
-        fz, sigma, contact, pair_sigma = kernels.pair_pass_complex(state.s, pairs, system.L,
+        fz, sigma, contact, pair_sigma = E.pair_pass_complex(state.s, pairs, system.L,
                                                                    gamma, system.k)
         force = jnp.stack([fz.real, fz.imag], axis=-1)
         v = E.fractional_velocity(force, system.L, gamma, system.zeta)

@@ -86,8 +86,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from jamshear import accumulate as A
+from jamshear import energy as E
 from jamshear import pairs as P
-from jamshear.dynamics import kernels
 from jamshear.dynamics.overdamped import ListParams, System
 from jamshear.protocol import phase, strain
 
@@ -220,8 +220,8 @@ class Stepper(NamedTuple):
 
 def evaluate(s, pairs, sys1: System, gamma) -> Eval:
     """Bare force evaluation (the stage of RKC): the fast pair pass of
-    :func:`jamshear.dynamics.kernels.pair_pass_complex`, one sample."""
-    fz, sigma, contact, psig = kernels.pair_pass_complex(s, pairs, sys1.L, gamma, sys1.k)
+    :func:`jamshear.energy.pair_pass_complex`, one sample."""
+    fz, sigma, contact, psig = E.pair_pass_complex(s, pairs, sys1.L, gamma, sys1.k)
     fx, fy = fz.real, fz.imag
     inv = 1.0 / (sys1.zeta * sys1.L)
     v = jnp.stack([inv * (fx - gamma * fy), inv * fy], axis=-1)
@@ -240,7 +240,7 @@ def power_lambda(s, pairs, sys1: System, gamma, fz0, v, iters: int):
         v = v / jnp.maximum(jnp.sqrt(jnp.mean(v * v)), 1e-300)
         dr = ETA * v
         ds = jnp.stack([(dr[:, 0] - gamma * dr[:, 1]) / L, dr[:, 1] / L], axis=-1)
-        fz1, _, _, _ = kernels.pair_pass_complex(s + ds, pairs, L, gamma, sys1.k)
+        fz1, _, _, _ = E.pair_pass_complex(s + ds, pairs, L, gamma, sys1.k)
         dfz = fz1 - fz0
         df = jnp.stack([dfz.real, dfz.imag], axis=-1)
         lam = jnp.sqrt(jnp.mean(df * df)) / (ETA * sys1.zeta)
