@@ -48,17 +48,24 @@ CPU_COST = {"sample_step": 5e-6, "particle_step": 4.3e-8, "record_particle": 1e-
             # underdamped run took 168 s where the Euler formula gives 65 s
             "underdamped_factor": 2.6,
             # RKC: seconds per force evaluation of one sample (samples run one after the
-            # other, lax.map), a + b N: 58 µs at N = 256 is docs/integrators.md's 8.6 s
-            # per 134 749 evaluations (ω = 1e-4, loaded machine); the split into a and
-            # b N is assumed (b from the Euler per-particle cost × 3.5), to be replaced
-            # by the medium run's measured cost (its log and report.md)
-            "rkc_eval_sample": 2e-5, "rkc_eval_particle": 1.5e-7}
-# RKC force evaluations per cycle of one sample against ω (atol = 1e-8, φ = 0.87,
-# γ0 = 0.01; docs/integrators.md measured 134 749 at ω = 1e-4 and 367 341 at 1e-5 on
-# the N = 256 reference packing, first cycle); ω = 1e-3 is the log–log extrapolation of
-# those two (not measured). Log–log interpolated in ω, extrapolated beyond the ends.
-# Plastic samples (large γ0, low φ) need more evaluations: the sweep's estimate is low.
-RKC_EVALS_PER_CYCLE = {1e-3: 4.96e4, 1e-4: 1.35e5, 1e-5: 3.67e5}
+            # other, lax.map), a + b N, refitted in session 10 to the medium scale's
+            # production runs on one core (37–40 µs at N = 1000: the three sweep parts,
+            # results/README.md) and to bench_integrators.py on the same core (9.9 µs
+            # at N = 256, 31.5 at N = 1000, one sample, no recording) × 1.2. The first
+            # fit (58 µs at N = 256, 170 at N = 1000, a loaded machine and older code)
+            # put the sweep parts at 3.4× their wall time.
+            "rkc_eval_sample": 3e-6, "rkc_eval_particle": 3.5e-8}
+# RKC force evaluations per cycle of one sample against ω (atol = 1e-8): the medium
+# scale's ω runs (N = 1000, φ = 0.87, γ0 ∈ {1e-3, 1e-2, 2e-2}, 4 packings, every cycle
+# from rest counted: 10 cycles at 1e-3 and 1e-4, 4 at 1e-5). Log–log interpolated in ω,
+# extrapolated beyond the ends. Plastic samples need more: 3.0e5 per cycle at ω = 1e-4
+# for γ0 = 0.05 at φ = 0.87 (all plastic), 1.7e5–1.8e5 for the φ = 0.86 and 0.85 sweep
+# parts, so a sweep's estimate is low by up to ~1.7× where it holds plastic samples.
+RKC_EVALS_PER_CYCLE = {1e-3: 3.25e4, 1e-4: 1.09e5, 1e-5: 4.23e5}
+# groups with γ0 ≥ RKC_PLASTIC_GAMMA0 count RKC_PLASTIC_FACTOR × those evaluations
+# (2.8: 3.04e5 / 1.09e5, the φ = 0.87, γ0 = 0.05 part against the ω = 1e-4 run); with
+# it the φ = 0.86 and 0.85 parts are estimated at 963 s against 1 088 and 1 054 s run
+RKC_PLASTIC_GAMMA0, RKC_PLASTIC_FACTOR = 0.05, 2.8
 
 
 def rkc_evals_per_cycle(omega: float) -> float:
@@ -317,7 +324,8 @@ def estimate(job: Job, recipe: Recipe, devices: int = 1) -> dict:
 
     Euler / leapfrog: steps × samples per device × (a + b N) (+ the recorded phases);
     RKC: samples per device × n_c × force evaluations per cycle (RKC_EVALS_PER_CYCLE at
-    this ω) × seconds per evaluation (a + b N); AQS: strain steps × samples × 0.055 s
+    this ω, × RKC_PLASTIC_FACTOR for the groups at γ0 ≥ RKC_PLASTIC_GAMMA0) × seconds
+    per evaluation (a + b N); AQS: strain steps × samples × 0.055 s
     × N/256. Returns samples, steps, particle_steps, force_evaluations, cpu_seconds."""
     S = job.samples * len(job.groups)
     if job.dynamics == "aqs":  # one device, samples vmapped; cost ∝ N (FIRE iterations)
@@ -331,7 +339,9 @@ def estimate(job: Job, recipe: Recipe, devices: int = 1) -> dict:
     per_device = -(-S // max(1, devices))
     rec = records * S * job.N * CPU_COST["record_particle"]
     if job.dynamics == "overdamped" and job.integrator == "rkc":
-        ev = rkc_evals_per_cycle(job.omega) * job.cycles
+        plastic = np.mean([RKC_PLASTIC_FACTOR if g >= RKC_PLASTIC_GAMMA0 else 1.0
+                           for _, g in job.groups])
+        ev = rkc_evals_per_cycle(job.omega) * job.cycles * plastic
         sec = per_device * ev * (CPU_COST["rkc_eval_sample"]
                                  + job.N * CPU_COST["rkc_eval_particle"]) + rec
         return {"samples": S, "steps": steps, "particle_steps": S * job.N * ev,
