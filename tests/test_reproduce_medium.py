@@ -210,3 +210,32 @@ def test_separate_sweep_part_is_joined_for_the_figures(tmp_path):
             idx = run.idx(phi, g)
             sel = np.flatnonzero(np.isclose(one.gamma0, g))
             np.testing.assert_array_equal(run.data["G_loss"][idx], one.G_loss[sel])
+    # Fig. 3(a)'s excess over the linear response pairs each absorbing sample with the
+    # exact G''_lin of its own packing (docs/model.md §10), computed here from the
+    # packing file with the linear-response code directly
+    from jamshear.analysis.linear import linear_response, summary
+    from jamshear.io import read_packings
+
+    pk, _ = read_packings(out / f"packings_N{r.N}.h5")
+    lin, ex, ex_se = RF._excess_over_linear(ctx, list(r.phis), list(r.gamma0))
+    spp = pk.n_samples // len(r.phis)
+    checked = 0
+    for a, phi in enumerate(r.phis):
+        for b, g in enumerate(r.gamma0):
+            idx = run.idx(phi, g)
+            keep = np.asarray(run.data["absorbing"][idx]).astype(bool)
+            if not keep.any():
+                assert np.isnan(ex[a, b])
+                continue
+            own = []
+            for s in np.flatnonzero(keep):
+                i = a * spp + s
+                lr = linear_response(pk.positions[i], pk.diameters[i], pk.box_size[i])
+                own.append(summary(lr, [r.omega])["G_loss"][0])
+            want = np.asarray(run.data["G_loss"][idx])[keep] - np.asarray(own)
+            assert ex[a, b] == pytest.approx(want.mean(), rel=1e-9, abs=1e-15)
+            assert lin[a, b] == pytest.approx(np.mean(own), rel=1e-9)
+            checked += 1
+    assert checked  # at least one (φ, γ0) group has absorbing samples
+    report = (out / "report.md").read_text()
+    assert "G'' − G''_lin ± SE" in report and "at M = 16" in report

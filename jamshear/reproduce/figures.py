@@ -211,20 +211,29 @@ def fig3_loss(ctx):
         r = _aqs_runs(ctx)[-1]  # the most strain steps per cycle
         g = _nearest([g for _, g in r.job.groups], 0.01)
         m, e, n = mean_se(r.data["G_loss"][r.idx(ctx.phi0, g)])
+        series = []
+        for ra in _aqs_runs(ctx):
+            ma, ea, na = mean_se(ra.data["G_loss"][ra.idx(ctx.phi0, g)])
+            series.append(f"{pm(ma, ea)} at M = {ra.job.aqs_steps} ({na} samples)")
         aqs, aqs_txt = m, (f"AQS (ω → 0), γ0 = {g:g}, {r.job.aqs_steps} strain steps per "
                            f"cycle: G'' = {pm(m, e)} ({n} samples), {sigmas(m, e):.1f} standard "
                            "errors from zero. The AQS G'' depends on the number of strain steps "
-                           "per cycle (docs/aqs.md: 64 steps give ≈ 0, 128 give 0.0116 on the "
-                           "reference packing at γ0 = 0.01): it is not a converged ω → 0 limit "
-                           "until checked in the step count")
+                           "per cycle M (docs/aqs.md: on the reference packing at γ0 = 0.01, "
+                           "64 steps give ≈ 0 and 128 give 0.0116); these runs: "
+                           + "; ".join(series))
     fig = PL.fig3_loss(gs, Gpp, Ge, GT, phis, w[:, 0], w[:, 1], w[:, 2], lw, lin_gpp, aqs)
-    rows = [(f"{p:.3f}", g, pm(Gpp[a, b], Ge[a, b]), GT[a, b], int(C[a, b]))
+    lin, ex, ex_se = _excess_over_linear(ctx, phis, gs)
+    rows = [(f"{p:.3f}", g, pm(Gpp[a, b], Ge[a, b]), GT[a, b], lin[a, b],
+             pm(ex[a, b], ex_se[a, b]), f"{sigmas(ex[a, b], ex_se[a, b]):.1f}", int(C[a, b]))
             for a, p in enumerate(phis) for b, g in enumerate(gs)]
     lin_at = np.interp(np.log(w[:, 0]), np.log(lw), lin_gpp)
     rows_w = [(om, pm(m, e), int(n), fa, li, pm(m / li, e / li),
                f"{sigmas(m / li - 1, e / li):.1f}") for (om, m, e, n, fa), li in zip(w, lin_at)]
-    text = ("(a) absorbing samples only:\n\n" + table(
-        ["phi", "gamma0", "G'' ± SE", "G''_T", "absorbing samples"], rows)
+    text = ("(a) absorbing samples only; G''_lin is the exact linear response of their own "
+            f"packings at ω = {ctx.run('sweep').job.omega:g} (docs/model.md §10), the excess "
+            "G'' − G''_lin is taken per packing, then averaged:\n\n" + table(
+        ["phi", "gamma0", "G'' ± SE", "G''_T", "G''_lin", "G'' − G''_lin ± SE",
+         "excess/SE", "absorbing samples"], rows)
         + f"\n(b) φ = {ctx.phi0}, γ0 = 0.01 (nearest):\n\n" + table(
             ["omega", "G'' ± SE", "samples", "fraction absorbing", "linear response G''",
              "ratio ± SE", "(ratio − 1)/SE"], rows_w)
@@ -566,17 +575,39 @@ def _aqs_runs(ctx):
     return sorted(ctx.runs.get("aqs", []), key=lambda r: r.job.aqs_steps or 0)
 
 
-def _paired_linear(ctx, omegas):
-    """Exact steady linear-response G'' (docs/model.md §10) of each φ0 packing at
-    ``omegas``: array (samples per φ, W); row s is the packing of sample s of a group."""
+def _paired_linear(ctx, omegas, phi=None, N=None):
+    """Exact steady linear-response G'' (docs/model.md §10) of each packing at ``phi``
+    (default φ0) at ``omegas``: array (samples per φ, W); row s is the packing of sample
+    s of a group."""
     from jamshear.analysis import linear
 
-    N = ctx.omega_runs()[0].job.N
+    N = N or ctx.omega_runs()[0].job.N
     pk = ctx.packings[N][0]
     spp = pk.n_samples // len(ctx.recipe.phis)
-    k = list(ctx.recipe.phis).index(ctx.phi0)
+    k = list(ctx.recipe.phis).index(ctx.phi0 if phi is None else phi)
     rows = linear.packings_summary(pk, list(omegas), samples=[k * spp + s for s in range(spp)])
     return np.array([r["G_loss"] for r in rows])
+
+
+def _excess_over_linear(ctx, phis, gs):
+    """Per (φ, γ0) of the sweep, over its absorbing samples: the mean exact G''_lin of
+    their own packings at the sweep's ω and the mean of G'' − G''_lin (paired per
+    packing) with its standard error; ``(lin, ex, ex_se)`` arrays (φ, γ0), NaN where no
+    sample is absorbing."""
+    run = ctx.run("sweep")
+    shape = (len(phis), len(gs))
+    lin, ex, ex_se = np.full(shape, np.nan), np.full(shape, np.nan), np.full(shape, np.nan)
+    for a, p in enumerate(phis):
+        lp = _paired_linear(ctx, [run.job.omega], p, run.job.N)[:, 0]
+        for b, g in enumerate(gs):
+            idx = run.idx(p, g)
+            keep = np.asarray(run.data["absorbing"][idx]).astype(bool)
+            if not keep.any():
+                continue
+            own = lp[np.flatnonzero(keep)]
+            lin[a, b] = own.mean()
+            ex[a, b], ex_se[a, b], _ = mean_se(np.asarray(run.data["G_loss"][idx])[keep] - own)
+    return lin, ex, ex_se
 
 
 def residual_loss(ctx):
