@@ -44,3 +44,24 @@ def test_archive_keeps_what_the_figures_draw(packings_n32_file, tmp_path):
         assert {k: str(v) for k, v in f.attrs.items()}.items() <= \
             {k: str(v) for k, v in g.attrs.items()}.items()
         assert "archived" in g[AR.TRAJ].attrs and g.attrs["archived_from"] == str(src)
+
+
+def test_publish_report_renames_images_and_their_links(tmp_path):
+    from jamshear.reproduce.archive import publish_report
+
+    out, dest = tmp_path / "out", tmp_path / "docs"
+    out.mkdir()
+    dest.mkdir()
+    (out / "report.md").write_text("# title\n\n![fig2](fig2.png)\n\ntext ![a](figS_a.png) and "
+                                   "[a link](../other.md)\n")
+    (out / "fig2.png").write_bytes(b"png2")
+    (out / "figS_a.png").write_bytes(b"pngS")
+    (out / "unlinked.png").write_bytes(b"x")
+    written = publish_report(out, dest, "medium_", note="Committed copy.")
+    assert written == ["medium_report.md", "medium_fig2.png", "medium_figS_a.png"]
+    text = (dest / "medium_report.md").read_text()
+    assert text.startswith("# title\n\n> Committed copy.\n")
+    assert "](medium_fig2.png)" in text and "](medium_figS_a.png)" in text
+    assert "](fig2.png)" not in text and "](../other.md)" in text
+    assert (dest / "medium_fig2.png").read_bytes() == b"png2"
+    assert not (dest / "medium_unlinked.png").exists()

@@ -239,3 +239,19 @@ def test_separate_sweep_part_is_joined_for_the_figures(tmp_path):
     assert checked  # at least one (φ, γ0) group has absorbing samples
     report = (out / "report.md").read_text()
     assert "G'' − G''_lin ± SE" in report and "at M = 16" in report
+
+
+def test_residual_verdict_tells_zero_plateau_and_falling_apart():
+    """The verdict's three readings from synthetic rows: an excess within 2 SE of zero at
+    both ω is no residual loss; equal non-zero excesses are a plateau; excesses many
+    combined SE apart have not levelled off."""
+    def row(g, w, ex, se, G=1e-3):
+        return dict(gamma0=g, omega=w, n=4, G=G, ex=ex, ex_se=se)
+
+    rows = [row(1e-3, 1e-5, 1e-5, 1e-5), row(1e-3, 1e-4, -2e-5, 3e-5),
+            row(1e-2, 1e-5, 5e-3, 1e-3), row(1e-2, 1e-4, 4e-3, 1e-3),
+            row(2e-2, 1e-5, 1e-3, 2e-4), row(2e-2, 1e-4, 9e-3, 1e-3)]
+    v = RF.residual_verdict(rows, [])
+    assert "consistent with zero at both ω" in v[0]
+    assert "consistent with a plateau" in v[1] and "zero" not in v[1]
+    assert "not levelled off" in v[2]

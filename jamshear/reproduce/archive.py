@@ -17,10 +17,15 @@ dataset and attribute is copied unchanged. The dataset carries the attribute
 reader can tell an archive copy from a full run file.
 
     python -m jamshear.reproduce.archive OUT DEST   # packings, estimates, log, runs
+    python -m jamshear.reproduce.archive report OUT docs/figures medium_   # the report
+
+:func:`publish_report` copies a reproduce report and its images under one prefix (the
+committed ``docs/figures/quick_*`` and ``medium_*``), with the image links renamed.
 """
 
 from __future__ import annotations
 
+import re
 import shutil
 import sys
 from pathlib import Path
@@ -109,7 +114,29 @@ def archive_dir(out, dest, log=print) -> list[str]:
     return written
 
 
+def publish_report(out, dest, prefix: str, note: str = "") -> list[str]:
+    """Copy ``out/report.md`` to ``dest/<prefix>report.md`` and every image it links,
+    ``out/<name>.png``, to ``dest/<prefix><name>.png``, with the links renamed to match;
+    ``note`` (a Markdown paragraph) goes under the report's title. Returns the files
+    written (relative to ``dest``)."""
+    out, dest = Path(out), Path(dest)
+    text = (out / "report.md").read_text()
+    names = sorted(set(re.findall(r"\]\(([^)/]+\.png)\)", text)))
+    for n in names:
+        shutil.copy2(out / n, dest / f"{prefix}{n}")
+    text = re.sub(r"\]\(([^)/]+\.png)\)", lambda m: f"]({prefix}{m.group(1)})", text)
+    if note:
+        head, _, rest = text.partition("\n")
+        text = f"{head}\n\n> {note}\n{rest}"
+    (dest / f"{prefix}report.md").write_text(text)
+    return [f"{prefix}report.md"] + [f"{prefix}{n}" for n in names]
+
+
 if __name__ == "__main__":
-    if len(sys.argv) != 3:
-        sys.exit("usage: python -m jamshear.reproduce.archive OUT DEST")
-    archive_dir(sys.argv[1], sys.argv[2])
+    if len(sys.argv) == 5 and sys.argv[1] == "report":
+        publish_report(sys.argv[2], sys.argv[3], sys.argv[4])
+    elif len(sys.argv) == 3:
+        archive_dir(sys.argv[1], sys.argv[2])
+    else:
+        sys.exit("usage: python -m jamshear.reproduce.archive OUT DEST\n"
+                 "       python -m jamshear.reproduce.archive report OUT DEST PREFIX")

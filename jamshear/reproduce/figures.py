@@ -663,10 +663,13 @@ def residual_verdict(rows, aqs) -> list[str]:
         slope = (np.log(nx["G"] / lo["G"]) / np.log(nx["omega"] / lo["omega"])
                  if lo["G"] > 0 and nx["G"] > 0 else float("nan"))
         flat = np.isfinite(z) and abs(z) < 2
+        # an excess within 2 SE of zero at both ω is no residual loss, not a plateau
+        zero = all(np.isfinite(x["ex_se"]) and abs(x["ex"]) < 2 * x["ex_se"] for x in (lo, nx))
         s = (f"γ0 = {g:g}: excess G'' − G''_lin = {pm(lo['ex'], lo['ex_se'])} at ω = "
              f"{lo['omega']:g} and {pm(nx['ex'], nx['ex_se'])} at {nx['omega']:g} "
              f"(difference {z:+.1f} combined SE; local slope d ln G''/d ln ω = {slope:.2f}): "
-             + ("consistent with a plateau" if flat else "not levelled off")
+             + ("consistent with zero at both ω (G'' is the linear response)" if zero else
+                "consistent with a plateau" if flat else "not levelled off")
              + f" at these {lo['n']} samples")
         a = [x for x in aqs if np.isclose(x["gamma0"], g)]
         if a:
