@@ -110,20 +110,20 @@ def _toy():
 
 @pytest.mark.slow
 def test_killed_reproduce_resumes_where_it_stopped(tmp_path, monkeypatch):
-    """A reproduce stopped by SIGTERM inside its second run (the RKC one, after the AQS
-    run) keeps the first run's file, resumes the second from its checkpoint, and ends with
-    the numbers of a run that was never stopped (RKC repeats the same operations after a
-    resume)."""
+    """A reproduce stopped by SIGTERM inside the RKC run, after a cheaper run has
+    finished, keeps the finished run's file, resumes the RKC one from its checkpoint, and
+    ends with the numbers of a run that was never stopped (RKC repeats the same
+    operations after a resume)."""
     from jamshear.oscillatory import Interrupted
     from jamshear.result import read_run
 
     r = _toy()
     out = tmp_path / "toy"
-    figs = ["fig3b_residual"]
-    jobs = RP.plan(r)
-    first = [j for j in jobs if j.dynamics == "aqs"][0]
+    figs = ["fig3b_residual", "figS_underdamped"]
+    jobs = RR.needed_jobs(RP.plan(r), figs, r, out)  # in the order they run: cheapest first
     second = [j for j in jobs if j.dynamics == "overdamped"][0]
-    assert jobs.index(first) < jobs.index(second)  # cheapest first
+    assert jobs.index(second) >= 1
+    first = jobs[jobs.index(second) - 1]  # finished before the RKC run starts
     orig = RR._Progress.cycle_end
     killed = []
 
