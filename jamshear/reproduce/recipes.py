@@ -152,7 +152,7 @@ RECIPES = {
     # RKC for every overdamped run (12–17× and 41–85× fewer force evaluations than
     # Euler at ω = 1e-4 and 1e-5, docs/integrators.md), the underdamped leapfrog at N = 256
     "medium": Recipe("medium", 1000, 4, 1e-4, (1e-3, 0.01, 0.02, 0.05), 10,
-                     (1e-3, 1e-4, 1e-5), (1e-3, 1e-2, 2e-2), (10, 10, 4),
+                     (1e-3, 1e-4, 1e-5), (1e-3, 1e-2, 2e-2), (10, 10, 10),
                      0, 0, 0, (), phi_j="packing", aqs_steps=(64, 128, 256),
                      aqs_cycles=4, aqs_gamma0=(0.01,),
                      underdamped_N=256, underdamped_samples=4,
