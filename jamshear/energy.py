@@ -3,9 +3,10 @@
 Pair energy ``U(r) = k/2 (d_ij − r)² Θ(d_ij − r)``, ``d_ij = (d_i + d_j)/2``, each pair
 once. All functions take fractional positions ``s`` of shape ``(..., N, 2)`` together with
 a :class:`~jamshear.pairs.PairList` and per-sample ``L``, ``γ`` of shape ``(...)``, and are
-pure JAX (jit / vmap / grad). A batch is treated as one system with offset indices
-(gathers with batch dimensions, one flattened scatter-add), which measures faster than
-``vmap`` of a scatter.
+pure JAX (jit / vmap / grad). In the plain functions a batch is treated as one system
+with offset indices (gathers with batch dimensions, one flattened scatter-add), which
+measures faster than ``vmap`` of a scatter; :func:`pair_pass_complex` maps over the
+batch on CPU instead (its section below).
 
 Two pair passes: :func:`pair_pass`, the plain, differentiable one (the tests'
 reference), and :func:`pair_pass_complex`, the same formulas as the steppers' tuned

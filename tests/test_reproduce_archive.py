@@ -4,6 +4,7 @@ the figures draw, bit for bit; everything else of ``trajectory/positions`` is Na
 
 import h5py
 import numpy as np
+import pytest
 
 import jamshear
 from jamshear.reproduce import archive as AR
@@ -65,3 +66,7 @@ def test_publish_report_renames_images_and_their_links(tmp_path):
     assert "](fig2.png)" not in text and "](../other.md)" in text
     assert (dest / "medium_fig2.png").read_bytes() == b"png2"
     assert not (dest / "medium_unlinked.png").exists()
+    # a link the copy cannot follow is refused, not left dangling
+    (out / "report.md").write_text("# t\n\n![x](./sub/fig.png)\n")
+    with pytest.raises(ValueError, match="sub/fig.png"):
+        publish_report(out, dest, "medium_")

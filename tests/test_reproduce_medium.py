@@ -187,12 +187,13 @@ def test_toy_residual_loss_tables_and_energy_balance(tmp_path):
 
 @pytest.mark.slow
 def test_separate_sweep_part_is_joined_for_the_figures(tmp_path):
-    """medium's sweep lives in several files (the ω run's φ0 groups, one part per other φ): the figures
+    """medium's sweep lives in several files (the ω run's φ0 groups, one part per φ): the figures
     see one run holding every group once, with each file's numbers unchanged."""
     from jamshear.reproduce.pipeline import _ensure
     from jamshear.result import read_run
 
-    r = dataclasses.replace(_toy(), gamma0=(0.01, 0.02), separate_sweep=True)
+    r = dataclasses.replace(_toy(), gamma0=(0.01, 0.02), separate_sweep=True,
+                            phis=(0.87, 0.86))
     jobs = RP.plan(r)
     parts = [j for j in jobs if "sweep" in j.kinds]
     assert {j.part for j in parts} == {""} | {f"sweep_phi{p:g}" for p in r.phis}
@@ -211,14 +212,14 @@ def test_separate_sweep_part_is_joined_for_the_figures(tmp_path):
             sel = np.flatnonzero(np.isclose(one.gamma0, g))
             np.testing.assert_array_equal(run.data["G_loss"][idx], one.G_loss[sel])
     # Fig. 3(a)'s excess over the linear response pairs each absorbing sample with the
-    # exact G''_lin of its own packing (docs/model.md §10), computed here from the
-    # packing file with the linear-response code directly
+    # exact G''_lin of its own packing (docs/model.md §10): here the packing is found by
+    # its positions (the sample's first stroboscopic frame), not by index arithmetic,
+    # and G''_lin comes from the linear-response code directly
     from jamshear.analysis.linear import linear_response, summary
     from jamshear.io import read_packings
 
     pk, _ = read_packings(out / f"packings_N{r.N}.h5")
     lin, ex, ex_se = RF._excess_over_linear(ctx, list(r.phis), list(r.gamma0))
-    spp = pk.n_samples // len(r.phis)
     checked = 0
     for a, phi in enumerate(r.phis):
         for b, g in enumerate(r.gamma0):
@@ -228,9 +229,12 @@ def test_separate_sweep_part_is_joined_for_the_figures(tmp_path):
                 assert np.isnan(ex[a, b])
                 continue
             own = []
-            for s in np.flatnonzero(keep):
-                i = a * spp + s
-                lr = linear_response(pk.positions[i], pk.diameters[i], pk.box_size[i])
+            for i in np.asarray(idx)[keep]:
+                start = np.asarray(run.data["strobe_positions"][i, 0])
+                dev = [np.max(np.abs(start - np.asarray(x))) for x in pk.positions]
+                j = int(np.argmin(dev))
+                assert dev[j] < 1e-9 and np.isclose(pk.phi[j], phi)
+                lr = linear_response(pk.positions[j], pk.diameters[j], pk.box_size[j])
                 own.append(summary(lr, [r.omega])["G_loss"][0])
             want = np.asarray(run.data["G_loss"][idx])[keep] - np.asarray(own)
             assert ex[a, b] == pytest.approx(want.mean(), rel=1e-9, abs=1e-15)

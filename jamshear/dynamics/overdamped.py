@@ -135,7 +135,7 @@ def overdamped(n_step: int, dt_eff: float, lp: ListParams) -> Stepper:
         pairs, per_pair, rebuilt = maybe_rebuild(state.pairs, state.s, system, gamma, lp,
                                                  per_pair)
         fz, sigma, contact, pair_sigma = E.pair_pass_complex(state.s, pairs, system.L,
-                                                                   gamma, system.k)
+                                                             gamma, system.k)
         force = jnp.stack([fz.real, fz.imag], axis=-1)
         v = E.fractional_velocity(force, system.L, gamma, system.zeta)
         s = state.s + dt_eff * v

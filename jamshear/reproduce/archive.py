@@ -17,7 +17,7 @@ dataset and attribute is copied unchanged. The dataset carries the attribute
 reader can tell an archive copy from a full run file.
 
     python -m jamshear.reproduce.archive OUT DEST   # packings, estimates, log, runs
-    python -m jamshear.reproduce.archive report OUT docs/figures medium_   # the report
+    python -m jamshear.reproduce.archive report OUT docs/figures medium_ ["NOTE"]  # the report
 
 :func:`publish_report` copies a reproduce report and its images under one prefix (the
 committed ``docs/figures/quick_*`` and ``medium_*``), with the image links renamed.
@@ -34,6 +34,7 @@ import h5py
 import numpy as np
 
 TRAJ = "trajectory/positions"
+IMAGE = re.compile(r"\]\(([^)/\s]+\.png)\)")  # ](name.png): an image next to report.md
 RULE = ("trajectories kept for the particles the reproduce figures draw: per sample, "
         "argmax_i |a1_i|+|b1_i|, argmax_i |a0_i|, argmax_i |strobe_i(-1) - strobe_i(-2)| "
         "(jamshear/reproduce/archive.py); NaN elsewhere")
@@ -121,22 +122,28 @@ def publish_report(out, dest, prefix: str, note: str = "") -> list[str]:
     written (relative to ``dest``)."""
     out, dest = Path(out), Path(dest)
     text = (out / "report.md").read_text()
-    names = sorted(set(re.findall(r"\]\(([^)/]+\.png)\)", text)))
+    names = sorted(set(IMAGE.findall(text)))
+    other = [t for t in re.findall(r"\]\(([^)]*)\)", text)
+             if t.lower().split()[0:1] and t.lower().split()[0].endswith(".png")
+             and t not in names]
+    if other:  # a link this copy would leave pointing at nothing
+        raise ValueError(f"report links images publish_report does not copy: {other}")
     for n in names:
         shutil.copy2(out / n, dest / f"{prefix}{n}")
-    text = re.sub(r"\]\(([^)/]+\.png)\)", lambda m: f"]({prefix}{m.group(1)})", text)
-    if note:
+    text = IMAGE.sub(lambda m: f"]({prefix}{m.group(1)})", text)
+    if note:  # a quoted paragraph under the title (the report's first line)
         head, _, rest = text.partition("\n")
-        text = f"{head}\n\n> {note}\n{rest}"
+        quoted = "\n".join(f"> {x}" if x else ">" for x in note.strip().splitlines())
+        text = f"{head}\n\n{quoted}\n{rest}"
     (dest / f"{prefix}report.md").write_text(text)
     return [f"{prefix}report.md"] + [f"{prefix}{n}" for n in names]
 
 
 if __name__ == "__main__":
-    if len(sys.argv) == 5 and sys.argv[1] == "report":
-        publish_report(sys.argv[2], sys.argv[3], sys.argv[4])
+    if len(sys.argv) in (5, 6) and sys.argv[1] == "report":
+        publish_report(*sys.argv[2:5], note=sys.argv[5] if len(sys.argv) == 6 else "")
     elif len(sys.argv) == 3:
         archive_dir(sys.argv[1], sys.argv[2])
     else:
         sys.exit("usage: python -m jamshear.reproduce.archive OUT DEST\n"
-                 "       python -m jamshear.reproduce.archive report OUT DEST PREFIX")
+                 "       python -m jamshear.reproduce.archive report OUT DEST PREFIX [NOTE]")

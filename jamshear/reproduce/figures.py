@@ -224,7 +224,7 @@ def fig3_loss(ctx):
     fig = PL.fig3_loss(gs, Gpp, Ge, GT, phis, w[:, 0], w[:, 1], w[:, 2], lw, lin_gpp, aqs)
     lin, ex, ex_se = _excess_over_linear(ctx, phis, gs)
     rows = [(f"{p:.3f}", g, pm(Gpp[a, b], Ge[a, b]), GT[a, b], lin[a, b],
-             pm(ex[a, b], ex_se[a, b]), f"{sigmas(ex[a, b], ex_se[a, b]):.1f}", int(C[a, b]))
+             pm(ex[a, b], ex_se[a, b]), f"{ex[a, b] / ex_se[a, b]:+.1f}", int(C[a, b]))
             for a, p in enumerate(phis) for b, g in enumerate(gs)]
     lin_at = np.interp(np.log(w[:, 0]), np.log(lw), lin_gpp)
     rows_w = [(om, pm(m, e), int(n), fa, li, pm(m / li, e / li),

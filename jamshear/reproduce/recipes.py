@@ -49,7 +49,7 @@ CPU_COST = {"sample_step": 5e-6, "particle_step": 4.3e-8, "record_particle": 1e-
             "underdamped_factor": 2.6,
             # RKC: seconds per force evaluation of one sample (samples run one after the
             # other, lax.map), a + b N, refitted in session 10 to the medium scale's
-            # production runs on one core (37–40 µs at N = 1000: the three sweep parts,
+            # production runs on one core (37–40 µs at N = 1000: the sweep parts at φ = 0.87, 0.86, 0.85,
             # results/README.md) and to bench_integrators.py on the same core (9.9 µs
             # at N = 256, 31.5 at N = 1000, one sample, no recording) × 1.2. The first
             # fit (58 µs at N = 256, 170 at N = 1000, a loaded machine and older code)
@@ -60,11 +60,12 @@ CPU_COST = {"sample_step": 5e-6, "particle_step": 4.3e-8, "record_particle": 1e-
 # from rest counted: 10 cycles at 1e-3 and 1e-4, 4 at 1e-5). Log–log interpolated in ω,
 # extrapolated beyond the ends. Plastic samples need more: 3.0e5 per cycle at ω = 1e-4
 # for γ0 = 0.05 at φ = 0.87 (all plastic), 1.7e5–1.8e5 for the φ = 0.86 and 0.85 sweep
-# parts, so a sweep's estimate is low by up to ~1.7× where it holds plastic samples.
+# parts (a quarter of their samples at γ0 = 0.05, some plastic at 0.01–0.02 too).
 RKC_EVALS_PER_CYCLE = {1e-3: 3.25e4, 1e-4: 1.09e5, 1e-5: 4.23e5}
 # groups with γ0 ≥ RKC_PLASTIC_GAMMA0 count RKC_PLASTIC_FACTOR × those evaluations
-# (2.8: 3.04e5 / 1.09e5, the φ = 0.87, γ0 = 0.05 part against the ω = 1e-4 run); with
-# it the φ = 0.86 and 0.85 parts are estimated at 963 s against 1 088 and 1 054 s run
+# (2.8: 3.04e5 / 1.09e5, fitted on the φ = 0.87, γ0 = 0.05 part against the ω = 1e-4
+# run; it depends on γ0 only, not on φ); with it the φ = 0.86, 0.85 and 0.845 parts,
+# not used in the fit, are estimated at 963 s against 1 088, 1 054 and 979 s run
 RKC_PLASTIC_GAMMA0, RKC_PLASTIC_FACTOR = 0.05, 2.8
 
 
@@ -523,7 +524,7 @@ class Run:
 
     @classmethod
     def joined(cls, runs: list["Run"]) -> "Run":
-        """Several runs of one kind (same N, ω, n_c: e.g. the medium scale's sweep in two
+        """Several runs of one kind (same N, ω, n_c: e.g. the medium scale's sweep in five
         files) as one, samples in the order given (:func:`jamshear.result.concat`)."""
         if len(runs) == 1:
             return runs[0]
