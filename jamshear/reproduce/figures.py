@@ -33,6 +33,24 @@ class Context:
         self.recipe, self.runs, self.packings = recipe, runs, packings
         self.phi_j, self.phi_j_note = phi_j
         self.phi0 = max(recipe.phis)
+        self._lr = {}  # (N, packing index) -> LinearResponse: one eigensolve per packing
+
+    def linear(self, N, phi, omegas, cycle=3):
+        """:func:`jamshear.analysis.linear.summary` at ``omegas`` of every packing at
+        ``phi`` (N particles), in sample order; each packing's modes are computed once
+        per report (a dense eigensolve: ~20 s at N = 1000)."""
+        from jamshear.analysis import linear
+
+        pk = self.packings[N][0]
+        spp = pk.n_samples // len(self.recipe.phis)
+        k = list(self.recipe.phis).index(phi)
+        rows = []
+        for i in range(k * spp, k * spp + spp):
+            if (N, i) not in self._lr:
+                self._lr[(N, i)] = linear.linear_response(pk.positions[i], pk.diameters[i],
+                                                          pk.box_size[i])
+            rows.append(linear.summary(self._lr[(N, i)], list(omegas), cycle=cycle))
+        return rows
 
     def run(self, kind):
         return self.runs[kind][0]
@@ -177,13 +195,7 @@ def _pm_n(m, e, n):
 
 
 def _linear(ctx, omegas, cycle=None):
-    from jamshear.analysis import linear
-
-    pk = ctx.packings[ctx.recipe.N][0]
-    k = list(ctx.recipe.phis).index(ctx.phi0)
-    S = ctx.recipe.samples
-    pk = pk.select(np.arange(k * S, k * S + S))
-    rows = linear.packings_summary(pk, list(omegas), cycle=cycle or 3)
+    rows = ctx.linear(ctx.recipe.N, ctx.phi0, omegas, cycle=cycle or 3)
     get = lambda n: np.mean([r[n] for r in rows], axis=0)  # noqa: E731
     return get("G_storage"), get("G_loss"), get("G_storage_from_rest"), get("G_loss_from_rest")
 
@@ -579,13 +591,8 @@ def _paired_linear(ctx, omegas, phi=None, N=None):
     """Exact steady linear-response G'' (docs/model.md §10) of each packing at ``phi``
     (default φ0) at ``omegas``: array (samples per φ, W); row s is the packing of sample
     s of a group."""
-    from jamshear.analysis import linear
-
     N = N or ctx.omega_runs()[0].job.N
-    pk = ctx.packings[N][0]
-    spp = pk.n_samples // len(ctx.recipe.phis)
-    k = list(ctx.recipe.phis).index(ctx.phi0 if phi is None else phi)
-    rows = linear.packings_summary(pk, list(omegas), samples=[k * spp + s for s in range(spp)])
+    rows = ctx.linear(N, ctx.phi0 if phi is None else phi, omegas)
     return np.array([r["G_loss"] for r in rows])
 
 
