@@ -20,10 +20,20 @@ def test_medium_plans_the_issue_runs_on_rkc():
     jobs = RP.plan(r)
     names = [j.name for j in jobs]
     assert len(set(names)) == len(names)
-    om = {j.omega: j for j in jobs if "omega" in j.kinds}
+    om = {j.omega: j for j in jobs if "omega" in j.kinds and not j.packing_set}
     assert sorted(om) == [1e-5, 1e-4, 1e-3]
     for j in om.values():  # N = 1000, φ = 0.87, γ0 ∈ {1e-3, 1e-2, 2e-2}
         assert j.N == 1000 and sorted(j.groups) == [(0.87, 1e-3), (0.87, 0.01), (0.87, 0.02)]
+    # 12 more packings at φ0 for the residual loss (γ0 = 0.01, 0.02), at every ω, each
+    # in a file of its own: 16 samples per point there
+    extra = {j.omega: j for j in jobs if j.packing_set == "extra"}
+    assert sorted(extra) == sorted(om) and len(set(j.name for j in extra.values())) == 3
+    for j in extra.values():
+        assert j.kinds == ["omega"] and j.samples == 12 and j.cycles == om[j.omega].cycles
+        assert sorted(j.groups) == [(0.87, 0.01), (0.87, 0.02)]
+        assert j.key(r)["packing_set"] == "extra" and "packing_set" not in om[j.omega].key(r)
+        idx = RR.packing_indices(j, r, r.samples)  # after the 4 φ × 4 main packings
+        assert list(idx) == 2 * list(range(16, 28))
     # Figs. 2, 3(a) at ω = 1e-4 for the paper's four φ: the ω run holds the φ = 0.87
     # groups it shares with the sweep, the sweep's own part holds the rest, no group twice
     sweep = [j for j in jobs if "sweep" in j.kinds]

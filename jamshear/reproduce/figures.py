@@ -35,17 +35,16 @@ class Context:
         self.phi0 = max(recipe.phis)
         self._lr = {}  # (N, packing index) -> LinearResponse: one eigensolve per packing
 
-    def linear(self, N, phi, omegas, cycle=3):
-        """:func:`jamshear.analysis.linear.summary` at ``omegas`` of every packing at
-        ``phi`` (N particles), in sample order; each packing's modes are computed once
-        per report (a dense eigensolve: ~20 s at N = 1000)."""
+    def linear(self, N, indices, omegas, cycle=3):
+        """:func:`jamshear.analysis.linear.summary` at ``omegas`` of the packings
+        ``indices`` (into ``packings[N]``: a run's ``packing_index``), in that order; each
+        packing's modes are computed once per report (a dense eigensolve: ~20 s at
+        N = 1000)."""
         from jamshear.analysis import linear
 
         pk = self.packings[N][0]
-        spp = pk.n_samples // len(self.recipe.phis)
-        k = list(self.recipe.phis).index(phi)
         rows = []
-        for i in range(k * spp, k * spp + spp):
+        for i in np.asarray(indices, int).tolist():
             if (N, i) not in self._lr:
                 self._lr[(N, i)] = linear.linear_response(pk.positions[i], pk.diameters[i],
                                                           pk.box_size[i])
@@ -194,8 +193,18 @@ def _pm_n(m, e, n):
     return "no samples" if not n else f"{pm(m, e)}, {int(n)}"
 
 
+def _phi0_packings(ctx):
+    """Packing indices of every φ0 sample of the frequency sweep (main and extra)."""
+    runs = ctx.omega_runs()
+    idx = [r.packing_index[r.idx(ctx.phi0, g)] for r in runs
+           for g in {g for _, g in r.job.groups}]
+    return runs[0].job.N, np.unique(np.concatenate(idx))
+
+
 def _linear(ctx, omegas, cycle=None):
-    rows = ctx.linear(ctx.recipe.N, ctx.phi0, omegas, cycle=cycle or 3)
+    """Mean over the frequency sweep's φ0 packings of the exact linear response."""
+    N, idx = _phi0_packings(ctx)
+    rows = ctx.linear(N, idx, omegas, cycle=cycle or 3)
     get = lambda n: np.mean([r[n] for r in rows], axis=0)  # noqa: E731
     return get("G_storage"), get("G_loss"), get("G_storage_from_rest"), get("G_loss_from_rest")
 
@@ -587,13 +596,12 @@ def _aqs_runs(ctx):
     return sorted(ctx.runs.get("aqs", []), key=lambda r: r.job.aqs_steps or 0)
 
 
-def _paired_linear(ctx, omegas, phi=None, N=None):
-    """Exact steady linear-response G'' (docs/model.md §10) of each packing at ``phi``
-    (default φ0) at ``omegas``: array (samples per φ, W); row s is the packing of sample
-    s of a group."""
-    N = N or ctx.omega_runs()[0].job.N
-    rows = ctx.linear(N, ctx.phi0 if phi is None else phi, omegas)
-    return np.array([r["G_loss"] for r in rows])
+def _paired_linear(ctx, run, idx, omegas):
+    """Exact steady linear-response G'' (docs/model.md §10) of the packings of samples
+    ``idx`` of ``run`` at ``omegas``: array (len(idx), W), row s the packing of sample
+    idx[s] (``run.packing_index``)."""
+    rows = ctx.linear(run.job.N, run.packing_index[np.asarray(idx, int)], omegas)
+    return np.array([r["G_loss"] for r in rows]).reshape(len(idx), len(omegas))
 
 
 def _excess_over_linear(ctx, phis, gs):
@@ -605,13 +613,12 @@ def _excess_over_linear(ctx, phis, gs):
     shape = (len(phis), len(gs))
     lin, ex, ex_se = np.full(shape, np.nan), np.full(shape, np.nan), np.full(shape, np.nan)
     for a, p in enumerate(phis):
-        lp = _paired_linear(ctx, [run.job.omega], p, run.job.N)[:, 0]
         for b, g in enumerate(gs):
             idx = run.idx(p, g)
             keep = np.asarray(run.data["absorbing"][idx]).astype(bool)
             if not keep.any():
                 continue
-            own = lp[np.flatnonzero(keep)]
+            own = _paired_linear(ctx, run, idx[keep], [run.job.omega])[:, 0]
             lin[a, b] = own.mean()
             ex[a, b], ex_se[a, b], _ = mean_se(np.asarray(run.data["G_loss"][idx])[keep] - own)
     return lin, ex, ex_se
@@ -625,13 +632,11 @@ def residual_loss(ctx):
     Returns ``(rows, aqs_rows)``: rows ``dict(gamma0, omega, n, n_abs, G, G_se, lin,
     ex, ex_se, ex_abs, ex_abs_se, frac)``, aqs_rows ``dict(gamma0, M, n, G, G_se, frac)``."""
     runs = ctx.omega_runs()
-    ws = [r.job.omega for r in runs]
-    lin_all = _paired_linear(ctx, ws)  # (spp, W)
     rows = []
-    for w_i, r in enumerate(runs):
+    for r in runs:
         for g in sorted({g for p, g in r.job.groups if np.isclose(p, ctx.phi0)}):
-            idx = r.idx(ctx.phi0, g)  # sample s of the group ↔ packing s of φ0
-            lin = lin_all[:idx.size, w_i]
+            idx = r.idx(ctx.phi0, g)
+            lin = _paired_linear(ctx, r, idx, [r.job.omega])[:, 0]  # each sample's packing
             ab = r.data["absorbing"][idx].astype(bool)
             G = r.data["G_loss"][idx]
             ex = G - lin

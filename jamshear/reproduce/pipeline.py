@@ -19,8 +19,9 @@ from jamshear.checks import ParameterError
 from jamshear.reproduce import figures as RF
 from jamshear.reproduce import report as RT
 from jamshear.reproduce.recipes import (CPU_COST, FIGURES, RECIPES, RKC_EVALS_PER_CYCLE,
-                                        Recipe, Run, cached,
-                                        estimate, needed_jobs, packings_for, plan,
+                                        Recipe, Run, cached, estimate,
+                                        extra_packings_for, join_packings, needed_jobs,
+                                        packing_indices, packings_for, plan,
                                         resolve_figures, run_job, runs_attr)
 
 
@@ -134,26 +135,42 @@ def context(scale: str = "tiny", out="reproduce-tiny", figures=None, log=print):
 def _ensure(recipe, out, jobs, todo, new, log):
     out.mkdir(parents=True, exist_ok=True)
     timings = {}
-    by_n = {}
+    by_n = {}  # samples per φ of the main packings of each N
     for j in todo:
-        by_n.setdefault(j.N, max(jj.samples for jj in jobs if jj.N == j.N))
+        by_n.setdefault(j.N, max(jj.samples for jj in jobs
+                                 if jj.N == j.N and not jj.packing_set))
     pks = {N: packings_for(recipe, N, s, out, log) for N, s in by_n.items()}
+    for N in by_n:  # the φ0 extras follow the main packings in one index space
+        if any(j.N == N and j.packing_set == "extra" for j in todo):
+            extra = extra_packings_for(recipe, N, out, log)
+            pks[N] = (join_packings(pks[N][0], extra), pks[N][1])
     for j in new:
         log(f"running {j.name} ({', '.join(j.kinds)}) ...")
         timings[j.name] = run_job(j, recipe, pks[j.N][0], by_n[j.N], out, log)
         log(f"  done in {timings[j.name]:.0f} s")
     runs = {}
     for j in todo:
-        r = Run(out / "runs" / f"{j.name}.h5", j)
+        r = Run(out / "runs" / f"{j.name}.h5", j,
+                packing_index=packing_indices(j, recipe, by_n[j.N]))
         for k in j.kinds:
             runs.setdefault(k, []).append(r)
-    # one Run per kind, except the frequency sweep and the AQS step series (a list each)
-    runs = {k: (v if k in SERIES_KINDS else [Run.joined(v)]) for k, v in runs.items()}
+    # one Run per kind, except the frequency sweep and the AQS step series: one Run per ω
+    # (its extra part joined to it) and per M
+    runs = {k: (_join_series(v) if k in SERIES_KINDS else [Run.joined(v)])
+            for k, v in runs.items()}
     phi_j = RF.phi_j_used(recipe, pks[recipe.N][1] if recipe.N in pks else None)
     return RF.Context(recipe, runs, pks, phi_j), timings
 
 
 SERIES_KINDS = ("omega", "aqs")
+
+
+def _join_series(runs):
+    """Runs of a series kind joined per member (same ω, n_c and M), in the given order."""
+    by = {}
+    for r in runs:
+        by.setdefault((r.job.omega, r.job.cycles, r.job.aqs_steps), []).append(r)
+    return [Run.joined(v) for v in by.values()]
 
 
 def _evaluations(out, job) -> float:

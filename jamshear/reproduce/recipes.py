@@ -123,6 +123,14 @@ class Recipe:
     underdamped_samples: int | None = None  # default: samples
     underdamped_cycles: int | None = None  # default: cycles
     separate_sweep: bool = False
+    # More samples for the frequency sweep at φ0 = max(phis) only, where the residual
+    # loss is decided (docs/reproduce.md): omega_extra_samples packings of their own
+    # (seed omega_extra_seed, prepared as the main ones, kept at φ0) run at
+    # omega_extra_gamma0 in jobs of their own (part "extra", every ω); the figures join
+    # them to the ω runs. 0 plans none.
+    omega_extra_samples: int = 0
+    omega_extra_gamma0: tuple = ()
+    omega_extra_seed: int = 2
 
     def cycles_at(self, omega: float) -> int:
         """n_c of the frequency-sweep run at ``omega``."""
@@ -159,7 +167,8 @@ RECIPES = {
                      underdamped_N=256, underdamped_samples=4,
                      underdamped_cycles=4, underdamped_phis=(0.870,),
                      underdamped_gamma0=(1e-6, 1e-3, 0.01, 0.02), integrator="rkc",
-                     atol=1e-8, separate_sweep=True),
+                     atol=1e-8, separate_sweep=True, omega_extra_samples=12,
+                     omega_extra_gamma0=(0.01, 0.02)),
     "paper": Recipe("paper", 1000, 10, 1e-4,
                     (1e-3, 2e-3, 5e-3, 0.01, 0.02, 0.03, 0.04, 0.05, 0.08, 0.1, 0.15, 0.2), 20,
                     (1e-3, 1e-4, 1e-5), (1e-7, 0.01, 0.02), 20, 1000, 10, 100,
@@ -213,6 +222,7 @@ class Job:
     atol: float | None = None
     aqs_steps: int | None = None
     part: str = ""
+    packing_set: str = ""  # "" the recipe's packings (φ-major); "extra": the φ0 extras
 
     @property
     def name(self) -> str:
@@ -234,6 +244,8 @@ class Job:
              "aqs_steps": self.aqs_steps if self.dynamics == "aqs" else None}
         if self.dynamics == "overdamped" and self.integrator != "euler":
             k.update(integrator=self.integrator, atol=self.atol)
+        if self.packing_set:
+            k.update(packing_set=self.packing_set, packing_seed=recipe.omega_extra_seed)
         return k
 
     def steps(self) -> int:
@@ -273,6 +285,13 @@ def plan(recipe: Recipe) -> list[Job]:
                                 part=f"sweep_phi{p:g}", **od))
     elif sweep:
         jobs.insert(0, Job(["sweep"], r.N, r.omega, r.cycles, r.samples, sweep, **od))
+    if r.omega_extra_samples:
+        if not r.omega_extra_gamma0:
+            raise ParameterError(f"recipe {r.scale!r}: omega_extra_samples="
+                                 f"{r.omega_extra_samples} needs omega_extra_gamma0")
+        jobs += [Job(["omega"], r.N, w, r.cycles_at(w), r.omega_extra_samples,
+                     [(phi0, g) for g in r.omega_extra_gamma0], part="extra",
+                     packing_set="extra", **od) for w in r.omegas]
     if r.yield_N:
         jobs.append(Job(["yield"], r.yield_N, r.omega, r.yield_cycles, r.yield_samples,
                         [(p, g) for p in r.phis for g in r.yield_gamma0], **od))
@@ -397,13 +416,69 @@ def packings_for(recipe: Recipe, N: int, samples: int, out: Path, log=print):
     return pk, pj
 
 
+def extra_packings_for(recipe: Recipe, N: int, out: Path, log=print):
+    """The recipe's ``omega_extra_samples`` packings at φ0 = max(phis), cached in
+    ``out/packings_N<N>_extra.h5``: made as :func:`packings_for` makes the main ones
+    (prepared at the lowest φ, compressed step by step) from ``omega_extra_seed``, only
+    the φ0 ones kept; no φ_J (the frequency sweep does not use it)."""
+    from jamshear import packing as PK
+    from jamshear.io import Packings, read_packings, write_packings
+
+    path = out / f"packings_N{N}_extra.h5"
+    phis = tuple(sorted(recipe.phis))
+    n = recipe.omega_extra_samples
+    want = {"N": N, "samples": n, "phis": list(phis), "keep_phi": phis[-1],
+            "seed": recipe.omega_extra_seed}
+    if path.exists():
+        pk, attrs = read_packings(path)
+        if _same(attrs.get("recipe_key"), want):
+            return pk
+    t0 = time.time()
+    log(f"preparing {n} extra packings of N={N} at phi={phis[0]}, compressing to "
+        f"{phis[-1]} ...")
+    pk0, _, _ = PK.prepare(N, phis[0], n, seed=recipe.omega_extra_seed)
+    r, L = pk0.positions, pk0.box_size
+    for phi in phis[1:]:
+        r, L = PK.compress(r, pk0.diameters, L, phi)
+    pk = Packings(np.asarray(r), pk0.diameters, np.asarray(L),
+                  PK.packing_fraction(pk0.diameters, L))
+    st = PK.packing_stats(pk.positions, pk.diameters, pk.box_size)
+    write_packings(path, pk, {"pressure": st.pressure, "z": st.z, "energy": st.energy},
+                   {"recipe_key": json.dumps(want), "N": N, "seed": recipe.omega_extra_seed})
+    log(f"  extra packings done in {time.time() - t0:.0f} s")
+    return pk
+
+
+def join_packings(main, extra):
+    """The main packings followed by the extras (one index space: see
+    :func:`packing_indices`)."""
+    from jamshear.io import Packings
+
+    if extra is None:
+        return main
+    return Packings(*(np.concatenate([np.asarray(getattr(main, f)), np.asarray(getattr(extra, f))])
+                      for f in Packings._fields))
+
+
+def packing_indices(job: Job, recipe: Recipe, samples_per_phi: int) -> np.ndarray:
+    """Index of each sample of ``job`` (group-major) into the joined packings of its N:
+    the main ones φ-major with ``samples_per_phi`` each, then the φ0 extras."""
+    idx = []
+    for phi, _ in job.groups:
+        if job.packing_set == "extra":
+            if not np.isclose(phi, max(recipe.phis)):
+                raise ParameterError(f"job {job.name}: extra packings exist at "
+                                     f"phi={max(recipe.phis)} only, not {phi}")
+            base = len(recipe.phis) * samples_per_phi
+        else:
+            base = list(recipe.phis).index(phi) * samples_per_phi
+        idx += [base + s for s in range(job.samples)]
+    return np.asarray(idx, int)
+
+
 def _select(pk, recipe: Recipe, job: Job, samples_per_phi: int):
-    idx, g0 = [], []
-    for phi, g in job.groups:
-        k = list(recipe.phis).index(phi)
-        idx += [k * samples_per_phi + s for s in range(job.samples)]
-        g0 += [g] * job.samples
-    return pk.select(idx), np.asarray(g0)
+    g0 = [g for _, g in job.groups for _ in range(job.samples)]
+    return pk.select(packing_indices(job, recipe, samples_per_phi)), np.asarray(g0)
 
 
 class _Progress:
@@ -512,7 +587,7 @@ class Run:
     """A finished run, read with :func:`jamshear.read_run`: ``data`` is the file's
     ``{dataset name: array}``, ``attrs`` its attributes, ``result`` the RunResult."""
 
-    def __init__(self, path, job: Job, result=None):
+    def __init__(self, path, job: Job, result=None, packing_index=None):
         from jamshear.result import read_run
 
         self.path, self.job = Path(path), job
@@ -520,6 +595,8 @@ class Run:
         self.data = self.result.data
         self.attrs = self.result.attrs
         self.phi_nominal = np.asarray(self.attrs["phi_nominal"], float)
+        # index of each sample's packing in the joined packings of its N (packing_indices)
+        self.packing_index = None if packing_index is None else np.asarray(packing_index, int)
         self._theory = None
 
     @classmethod
@@ -540,7 +617,9 @@ class Run:
         attrs["phi_nominal"] = [float(p) for r in runs for p in r.phi_nominal]
         job = dataclasses.replace(j0, kinds=list(j0.kinds),
                                   groups=[g for r in runs for g in r.job.groups])
-        return cls(runs[0].path, job, res.replace(attrs=attrs))
+        pi = (None if any(r.packing_index is None for r in runs)
+              else np.concatenate([r.packing_index for r in runs]))
+        return cls(runs[0].path, job, res.replace(attrs=attrs), pi)
 
     def idx(self, phi, gamma0, absorbing_only=False):
         sel = (np.isclose(self.phi_nominal, phi) & np.isclose(self.data["gamma0"], gamma0,
