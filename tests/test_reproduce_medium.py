@@ -255,6 +255,52 @@ def test_separate_sweep_part_is_joined_for_the_figures(tmp_path):
     assert "G'' − G''_lin ± SE" in report and "at M = 16" in report
 
 
+@pytest.mark.slow
+def test_extra_phi0_packings_join_the_frequency_sweep(tmp_path):
+    """omega_extra_samples: packings of their own (a file apart, another seed) run in a
+    job of their own at φ0; Fig. 3(b) sees the ω run and its extra part as one sample set,
+    each sample paired with the exact G''_lin of its own packing, found here by its
+    positions among both packing files (docs/model.md §10)."""
+    from jamshear.analysis.linear import linear_response, summary
+    from jamshear.io import read_packings
+    from jamshear.reproduce.pipeline import _ensure
+
+    r = dataclasses.replace(_toy(), phis=(0.87, 0.86), omega_extra_samples=2,
+                            omega_extra_gamma0=(0.01,))
+    out = tmp_path / "toy"
+    res = RP.reproduce(recipe=r, out=out, figures=["fig3b_residual"], log=lambda *a: None)
+    assert "fig3b_residual" in res["figures"]
+    jobs = RP.plan(r)
+    extra = [j for j in jobs if j.packing_set == "extra"]
+    assert len(extra) == 1 and RR.cached(extra[0], r, out)
+    main_pk, _ = read_packings(out / f"packings_N{r.N}.h5")
+    extra_pk, _ = read_packings(out / f"packings_N{r.N}_extra.h5")
+    assert extra_pk.n_samples == 2 and np.allclose(extra_pk.phi, 0.87)
+    assert not np.allclose(extra_pk.positions, main_pk.positions[:2])  # other packings
+    ctx, _ = _ensure(r, out, jobs, [j for j in jobs if RR.cached(j, r, out)], [],
+                     lambda *a: None)
+    (om,) = ctx.omega_runs()
+    assert om.idx(0.87, 0.01).size == 4 and om.idx(0.87, 1e-7).size == 2
+    rows, _ = RF.residual_loss(ctx)
+    row = next(x for x in rows if x["gamma0"] == 0.01)
+    assert row["n"] == 4
+    every = list(main_pk.positions) + list(extra_pk.positions)
+    dia = list(main_pk.diameters) + list(extra_pk.diameters)
+    box = list(main_pk.box_size) + list(extra_pk.box_size)
+    lin, found = [], set()
+    for i in om.idx(0.87, 0.01):
+        start = np.asarray(om.data["strobe_positions"][i, 0])
+        dev = [np.max(np.abs(start - np.asarray(x))) for x in every]
+        j = int(np.argmin(dev))
+        assert dev[j] < 1e-9
+        found.add(j)
+        lin.append(summary(linear_response(every[j], dia[j], box[j]), [r.omega])["G_loss"][0])
+    assert len(found) == 4 and {4, 5} <= found  # two main packings at φ0, both extras
+    G = np.asarray(om.data["G_loss"])[om.idx(0.87, 0.01)]
+    assert row["lin"] == pytest.approx(np.mean(lin), rel=1e-9)
+    assert row["ex"] == pytest.approx(np.mean(G - np.asarray(lin)), rel=1e-9, abs=1e-15)
+
+
 def test_residual_verdict_tells_zero_plateau_and_falling_apart():
     """The verdict's three readings from synthetic rows: an excess within 2 SE of zero at
     both ω is no residual loss; equal non-zero excesses are a plateau; excesses many
@@ -269,3 +315,20 @@ def test_residual_verdict_tells_zero_plateau_and_falling_apart():
     assert "consistent with zero at both ω" in v[0]
     assert "consistent with a plateau" in v[1] and "zero" not in v[1]
     assert "not levelled off" in v[2]
+    assert "at most" in v[1] and "at most" not in v[0] + v[2]
+    # the same packings at both ω: their common scatter cancels in the paired change,
+    # so equal means of widely scattered samples with a steady per-packing drop are a
+    # change, not a plateau
+    base = np.array([1e-3, 5e-3, 9e-3, 3e-3])
+    lo = dict(row(1e-2, 1e-5, base.mean(), base.std(ddof=1) / 2),
+              packings=np.arange(4), ex_samples=base)
+    hi_s = base + np.array([1.0e-3, 1.1e-3, 0.9e-3, 1.0e-3])
+    nx = dict(row(1e-2, 1e-4, hi_s.mean(), hi_s.std(ddof=1) / 2),
+              packings=np.arange(4), ex_samples=hi_s)
+    assert RF.paired_change(lo, nx) == pytest.approx(
+        (-1e-3, np.std([0, -1e-4, 1e-4, 0], ddof=1) / 2, 4))
+    (vp,) = RF.residual_verdict([lo, nx], [])
+    assert "paired over 4 packings" in vp and "not levelled off" in vp
+    (vc,) = RF.residual_verdict([{k: v for k, v in x.items() if k not in ("packings",)}
+                                 for x in (lo, nx)], [])
+    assert "combined SE" in vc and "consistent with a plateau" in vc

@@ -630,7 +630,8 @@ def residual_loss(ctx):
     packing), over all samples and over the absorbing ones; per M, the AQS G''.
 
     Returns ``(rows, aqs_rows)``: rows ``dict(gamma0, omega, n, n_abs, G, G_se, lin,
-    ex, ex_se, ex_abs, ex_abs_se, frac)``, aqs_rows ``dict(gamma0, M, n, G, G_se, frac)``."""
+    ex, ex_se, ex_abs, ex_abs_se, frac, packings, ex_samples)`` (the last two per sample:
+    packing index and G'' − G''_lin), aqs_rows ``dict(gamma0, M, n, G, G_se, frac)``."""
     runs = ctx.omega_runs()
     rows = []
     for r in runs:
@@ -645,7 +646,8 @@ def residual_loss(ctx):
             am, ae, na = mean_se(ex[ab])
             rows.append(dict(gamma0=g, omega=r.job.omega, n=n, n_abs=na, G=m, G_se=e,
                              lin=float(np.mean(lin)), ex=xm, ex_se=xe,
-                             ex_abs=am, ex_abs_se=ae, frac=float(ab.mean())))
+                             ex_abs=am, ex_abs_se=ae, frac=float(ab.mean()),
+                             packings=np.asarray(r.packing_index[idx]), ex_samples=ex))
     aqs = []
     for r in _aqs_runs(ctx):
         for g in sorted({g for _, g in r.job.groups}):
@@ -662,16 +664,35 @@ def _z(a, ea, b, eb):
     return float((a - b) / s) if s > 0 else float("nan")
 
 
+def paired_change(lo, nx):
+    """Change of the excess from row ``nx`` to row ``lo`` over the packings both hold
+    (the same packing at both ω): ``(mean, standard error, pairs)`` of the per-packing
+    differences lo − nx; ``(nan, nan, 0)`` without per-sample data."""
+    if "packings" not in lo or "packings" not in nx:
+        return float("nan"), float("nan"), 0
+    a = dict(zip(np.asarray(lo["packings"]).tolist(), np.asarray(lo["ex_samples"])))
+    b = dict(zip(np.asarray(nx["packings"]).tolist(), np.asarray(nx["ex_samples"])))
+    d = [a[k] - b[k] for k in sorted(set(a) & set(b))]
+    m, e, n = mean_se(np.asarray(d, float)) if d else (float("nan"), float("nan"), 0)
+    return m, e, n
+
+
 def residual_verdict(rows, aqs) -> list[str]:
     """Sentences with the numbers: does the excess level off between the two lowest ω,
-    at what value, against the AQS value of the largest M, and is AQS converged in M."""
+    at what value, against the AQS value of the largest M, and is AQS converged in M.
+    Where both ω ran the same packings (≥ 3 of them), the change of the excess is judged
+    per packing (:func:`paired_change`: the packing-to-packing scatter cancels),
+    otherwise by the two means' combined standard error."""
     out = []
     for g in sorted({r["gamma0"] for r in rows}):
         rs = sorted((r for r in rows if r["gamma0"] == g), key=lambda r: r["omega"])
         if len(rs) < 2:
             continue
         lo, nx = rs[0], rs[1]
-        z = _z(lo["ex"], lo["ex_se"], nx["ex"], nx["ex_se"])
+        zc = _z(lo["ex"], lo["ex_se"], nx["ex"], nx["ex_se"])
+        dm, de, dn = paired_change(lo, nx)
+        paired = dn >= 3 and np.isfinite(de) and de > 0
+        z = dm / de if paired else zc
         slope = (np.log(nx["G"] / lo["G"]) / np.log(nx["omega"] / lo["omega"])
                  if lo["G"] > 0 and nx["G"] > 0 else float("nan"))
         flat = np.isfinite(z) and abs(z) < 2
@@ -679,10 +700,18 @@ def residual_verdict(rows, aqs) -> list[str]:
         zero = all(np.isfinite(x["ex_se"]) and abs(x["ex"]) < 2 * x["ex_se"] for x in (lo, nx))
         s = (f"γ0 = {g:g}: excess G'' − G''_lin = {pm(lo['ex'], lo['ex_se'])} at ω = "
              f"{lo['omega']:g} and {pm(nx['ex'], nx['ex_se'])} at {nx['omega']:g} "
-             f"(difference {z:+.1f} combined SE; local slope d ln G''/d ln ω = {slope:.2f}): "
+             + (f"(change {pm(dm, de)} paired over {dn} packings: {z:+.1f} SE; "
+                f"{zc:+.1f} combined SE of the means; " if paired else
+                f"(difference {z:+.1f} combined SE; ")
+             + f"local slope d ln G''/d ln ω = {slope:.2f}): "
              + ("consistent with zero at both ω (G'' is the linear response)" if zero else
                 "consistent with a plateau" if flat else "not levelled off")
              + f" at these {lo['n']} samples")
+        if flat and not zero and lo["ex"] > 0:  # how large a change the data still allow
+            bound = abs(dm if paired else lo["ex"] - nx["ex"]) + 2 * (
+                de if paired else np.hypot(lo["ex_se"], nx["ex_se"]))
+            s += (f"; the change over the decade is at most {bound:.2g} (2 SE), "
+                  f"{100 * bound / lo['ex']:.0f} % of the excess at ω = {lo['omega']:g}")
         a = [x for x in aqs if np.isclose(x["gamma0"], g)]
         if a:
             top = max(a, key=lambda x: x["M"])
