@@ -631,7 +631,8 @@ def residual_loss(ctx):
 
     Returns ``(rows, aqs_rows)``: rows ``dict(gamma0, omega, n, n_abs, G, G_se, lin,
     ex, ex_se, ex_abs, ex_abs_se, frac, packings, ex_samples)`` (the last two per sample:
-    packing index and G'' − G''_lin), aqs_rows ``dict(gamma0, M, n, G, G_se, frac)``."""
+    packing index and G'' − G''_lin), aqs_rows ``dict(gamma0, M, n, G, G_se, frac,
+    packings, ex_samples)`` (``ex_samples``: each sample's AQS G'')."""
     runs = ctx.omega_runs()
     rows = []
     for r in runs:
@@ -654,7 +655,9 @@ def residual_loss(ctx):
             idx = r.idx(ctx.phi0, g)
             m, e, n = mean_se(r.data["G_loss"][idx])
             aqs.append(dict(gamma0=g, M=r.job.aqs_steps, n=n, G=m, G_se=e,
-                            frac=float(r.data["absorbing"][idx].mean())))
+                            frac=float(r.data["absorbing"][idx].mean()),
+                            packings=np.asarray(r.packing_index[idx]),
+                            ex_samples=np.asarray(r.data["G_loss"][idx])))
     return rows, aqs
 
 
@@ -722,12 +725,20 @@ def residual_verdict(rows, aqs) -> list[str]:
     for g in sorted({x["gamma0"] for x in aqs}):
         a = sorted((x for x in aqs if np.isclose(x["gamma0"], g)), key=lambda x: x["M"])
         if len(a) >= 2:
-            z = _z(a[-1]["G"], a[-1]["G_se"], a[-2]["G"], a[-2]["G_se"])
+            zc = _z(a[-1]["G"], a[-1]["G_se"], a[-2]["G"], a[-2]["G_se"])
+            dm, de, dn = paired_change(a[-1], a[-2])  # the same packings at every M
+            paired = dn >= 3 and np.isfinite(de) and de > 0
+            z = dm / de if paired else zc
+            moved = [f"{x:+.2g}" for x in (np.asarray(a[-1]["ex_samples"])
+                                           - np.asarray(a[-2]["ex_samples"]))] if paired else []
             out.append(f"AQS at γ0 = {g:g}: G'' = " + ", ".join(
                 f"{pm(x['G'], x['G_se'])} (M = {x['M']})" for x in a)
-                + f"; the last two M differ by {z:+.1f} combined SE ("
-                + ("converged within the errors" if np.isfinite(z) and abs(z) < 2 else
-                   "not converged in M") + ").")
+                + f"; from M = {a[-2]['M']} to {a[-1]['M']} it changes by "
+                + (f"{pm(dm, de)} paired over {dn} packings ({z:+.1f} SE; per packing "
+                   f"{', '.join(moved)}), {zc:+.1f} combined SE of the means ("
+                   if paired else f"{zc:+.1f} combined SE (")
+                + ("no change resolved at these samples, which does not show convergence"
+                   if np.isfinite(z) and abs(z) < 2 else "not converged in M") + ").")
     return out
 
 
