@@ -408,3 +408,58 @@ def test_two_host_devices_equal_one(reference_packing, tmp_path):
     assert int(out[2]["devices"]) == 2
     for k in ("G", "Gpp", "a", "nfev"):
         np.testing.assert_array_equal(out[2][k], out[1][k], err_msg=k)
+
+
+def _advance_stretch(ref, n_frac, **kw):
+    """One sample of the reference packing, γ0 = 0.02, ω = 1e-3, ``1/n_frac`` of a cycle
+    from rest through :func:`rkc.rkc` directly: (positions, σ sums, counters)."""
+    import jax
+    import jax.numpy as jnp
+
+    from jamshear import accumulate as A
+    from jamshear.dynamics.overdamped import ListParams, System
+
+    L = ref["L"]
+    s0 = jnp.asarray(ref["positions"] / L)[None]
+    sysm = System(jnp.array([L]), jnp.asarray(ref["diameters"])[None], jnp.array([0.02]),
+                  jnp.ones(1), jnp.ones(1))
+    lp = ListParams(1.0, 0.3, 1024)
+    n_step = R.oscillation(1e-3, 0.05, 1).steps_per_cycle
+    dt = 2 * math.pi / (1e-3 * n_step)
+    st = rkc.rkc(n_step, dt, lp, kw.pop("atol", 1e-8), **kw)
+    state = st.init(s0, sysm)
+    acc = A.init(1, s0.shape[1], lp.capacity, 5)
+    one = jax.tree.map(lambda a: a[0] if jnp.ndim(a) else a, (state, acc, sysm))
+    o, a, fault = jax.jit(lambda s, a, y: st.advance(s, a, y, n_step // n_frac, True))(*one)
+    assert not bool(fault)
+    return (np.asarray(o.s), np.asarray(a.sum_sin), np.asarray(a.toggles),
+            int(o.nfev), int(o.accepted), int(o.rejected))
+
+
+def test_two_stages_per_iteration_are_the_same_arithmetic(reference_packing, monkeypatch):
+    """The stage loop that writes Y_j over Y_{j−2} (no rotating carry, rkc.STAGE_PAIRS)
+    does the operations of the one-stage loop in the same order: the same bits."""
+    runs = []
+    for flag in (False, True):
+        monkeypatch.setattr(rkc, "STAGE_PAIRS", flag)
+        runs.append(_advance_stretch(reference_packing, 16))
+    for a, b in zip(*runs):
+        np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.slow
+def test_kink_lock_cuts_rejections_and_keeps_the_answer(reference_packing):
+    """The kink lock (a rejected step across a contact change retried to end in the
+    toggle's stage bracket) rejects fewer steps across the contact changes of a quarter
+    cycle at γ0 = 0.02, and the positions and σ sums stay as close to a tight run
+    (atol 1e-11) as the controller without it."""
+    tight = _advance_stretch(reference_packing, 4, atol=1e-11, kink_lock=None)
+    off = _advance_stretch(reference_packing, 4, kink_lock=None)
+    on = _advance_stretch(reference_packing, 4)
+    assert off[2].sum() > 0  # contacts do change in this stretch
+    assert on[5] < off[5], (on[3:], off[3:])
+    L = reference_packing["L"]
+    for k, scale in ((0, L), (1, 1.0)):
+        e_off = np.max(np.abs(off[k] - tight[k])) * scale
+        e_on = np.max(np.abs(on[k] - tight[k])) * scale
+        assert e_on < 2 * e_off + 1e-12, (k, e_on, e_off)

@@ -103,6 +103,11 @@ RHO_ITERS_COLD = 200
 ETA = 1e-7  # RMS size of the finite-difference probe [d0]
 H_MIN = 1e-9  # a step below this [τ0] is a fault (reported as non-finite)
 FAC_MIN, FAC_MAX, FAC_SAFETY = 0.1, 10.0, 0.8
+# A first rejection across a contact change is retried with the step ending inside the
+# bracket of stage times (c_{k−1} h, c_k h) where the first toggle was seen, at this
+# fraction of it (None: off; docs/integrators.md, "The kink lock")
+KINK_LOCK = 0.2
+STAGE_PAIRS = True  # two stages per loop iteration (no rotating carry: fewer copies)
 GUARD_RATIO = 4.0  # rejected error / atol above which ρ is re-estimated from the error
 # the measured cycle's sums (updated in a branch of their own: most cycles skip them):
 # the fields of the positions, contacts and pair-stress accumulators, less r̃_start
@@ -251,7 +256,8 @@ def power_lambda(s, pairs, sys1: System, gamma, fz0, v, iters: int):
 
 
 def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int = S_MAX,
-        rho_scale: float = 1.0, rho_guard: bool = True, stage_contacts: bool = True):
+        rho_scale: float = 1.0, rho_guard: bool = True, stage_contacts: bool = True,
+        kink_lock="default"):
     """The RKC2 stepper of the run engine.
 
     Args:
@@ -259,12 +265,16 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
         ``θ = 2π u / n_step`` at grid position ``u``).
       lp: pair-list parameters; atol: absolute tolerance on positions [d0].
       s_max: stage cap; rho_scale, rho_guard, stage_contacts: for tests only (a
-        deliberately wrong ρ, the rejection guard off, N_cc from step ends only).
+        deliberately wrong ρ, the rejection guard off, N_cc from step ends only);
+        kink_lock: where in the toggle's stage bracket a retried step ends
+        (:data:`KINK_LOCK`; None: the elementary controller alone).
     Returns:
       :class:`Stepper`: ``init(s0 (B, N, 2), system) -> RKCState`` and the per-sample
       ``advance(state1, acc1, system1, nsteps, measure)`` (no batch axis) that moves one
       sample ``nsteps`` grid steps ahead in time (``nsteps Δt_eff``).
     """
+    kink_lock = KINK_LOCK if kink_lock == "default" else kink_lock
+    stage_pairs = STAGE_PAIRS
     K = None  # set from the accumulators' shapes
     tab = jnp.asarray(coefficient_table(s_max))
     period = n_step * dt_eff
@@ -388,21 +398,57 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
             y1 = y0 + co[2, 1] * h * f0
             tog0 = jnp.zeros(ev.contact.shape, jnp.int32)
 
-            def stage(j, sc):
-                ym1, ym2, prev, tog, bad = sc
+            none = jnp.asarray(s_max + 1, jnp.int32)
+
+            def one_stage(j, ym1, ym2, prev, tog, bad, kf):
+                """Stage j: Y_j from Y_{j−1}, Y_{j−2}; the contact state at Y_{j−1}."""
                 cj = stage_scalars(co, j, h, gamma_at(u_at(c.tau + co[4, j - 1] * h)))
                 g = cj[5]
                 e = evaluate(ym1, st.pairs, sys1, g)
                 if stage_contacts:
-                    tog = tog + (e.contact != prev).astype(jnp.int32)
+                    changed = e.contact != prev
+                    tog = tog + changed.astype(jnp.int32)
+                    kf = jnp.where((kf == none) & jnp.any(changed), j - 1, kf)
                     prev = e.contact
                 bad = bad | P.needs_rebuild(st.pairs, ym1, sys1.L, g, lp.r_cut, lp.skin)
-                return stage_update(cj, y0, ym1, ym2, e.v, f0), ym1, prev, tog, bad
+                return stage_update(cj, y0, ym1, ym2, e.v, f0), prev, tog, bad, kf
 
-            ys, _, prev, tog, bad = jax.lax.fori_loop(
-                2, ns + 1, stage, (y1, y0, ev.contact, tog0, jnp.asarray(False)))
+            if not stage_pairs:
+                def stage(j, sc):
+                    ym1, ym2, prev, tog, bad, kf = sc
+                    y, prev, tog, bad, kf = one_stage(j, ym1, ym2, prev, tog, bad, kf)
+                    return y, ym1, prev, tog, bad, kf
+
+                ys, _, prev, tog, bad, kf = jax.lax.fori_loop(
+                    2, ns + 1, stage, (y1, y0, ev.contact, tog0, jnp.asarray(False), none))
+            else:
+                # two stages per iteration: each writes the slot of the state it no longer
+                # needs (Y_j over Y_{j−2}), so the loop carry never rotates, which cost
+                # copies of the (N, 2) states and (P,) contacts at every stage
+                def two(i, sc):
+                    ya, yb, pa, pb, tog, bad, kf = sc  # Y_{j−1}, Y_{j−2}; contacts alike
+                    j = 2 + 2 * i
+                    yb, pb, tog, bad, kf = one_stage(j, ya, yb, pa, tog, bad, kf)
+                    ya, pa, tog, bad, kf = one_stage(j + 1, yb, ya, pb, tog, bad, kf)
+                    return ya, yb, pa, pb, tog, bad, kf
+
+                m = ns - 1  # stages j = 2..ns
+                ya, yb, pa, pb, tog, bad, kf = jax.lax.fori_loop(
+                    0, m // 2, two, (y1, y0, ev.contact, ev.contact, tog0,
+                                     jnp.asarray(False), none))
+
+                def final_stage(o):  # m odd: stage ns
+                    ya, yb, pa, tog, bad, kf = o
+                    y, p, tog, bad, kf = one_stage(ns, ya, yb, pa, tog, bad, kf)
+                    return y, p, tog, bad, kf
+
+                ys, prev, tog, bad, kf = jax.lax.cond(
+                    m % 2 == 1, final_stage, lambda o: (o[0], o[2], o[3], o[4], o[5]),
+                    (ya, yb, pa, tog, bad, kf))
             eb = evaluate(ys, st.pairs, sys1, gamma_at(u_b))
-            tog = tog + (eb.contact != prev).astype(jnp.int32)
+            changed = eb.contact != prev
+            kf = jnp.where((kf == none) & jnp.any(changed), ns, kf)
+            tog = tog + changed.astype(jnp.int32)
             bad = bad | P.needs_rebuild(st.pairs, ys, sys1.L, eb.gamma, lp.r_cut, lp.skin)
             evec = sys1.L * (12.0 * (y0 - ys) + 6.0 * h * (f0 + eb.v)) / 15.0
             err = jnp.sqrt(jnp.mean(evec * evec)) / tol  # ≤ 1: accept
@@ -420,6 +466,17 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
             fac = jnp.where(accept & c.rejected, jnp.minimum(fac, 1.0), fac)
             fac = jnp.clip(fac, FAC_MIN, FAC_MAX)
             fac = jnp.where(bad, 0.5, jnp.where(accept, fac, jnp.minimum(fac, 1.0)))
+            if kink_lock is not None:
+                # a first rejection across a contact change (the toggle first seen at
+                # stage state Y_k, so f's kink lies in (c_{k−1} h, c_k h)): the retry
+                # ends inside that bracket, so that the kink sits near an end of a step,
+                # where its error vanishes (docs/integrators.md, "The kink lock")
+                kb = jnp.clip(kf, 1, ns)
+                c_lo = jnp.where(kb > 1, co[4, kb - 1], 0.0)
+                c_hi = jnp.where(kb == ns, 1.0, co[4, kb])
+                lock = jnp.maximum(c_lo + kink_lock * (c_hi - c_lo), FAC_MIN)
+                locked = ~accept & ~bad & ok_num & (kf <= ns) & ~c.rejected
+                fac = jnp.where(locked, lock, fac)
             h_next = jnp.minimum(h * fac, h_max)
             fault = (~ok_num) | (h_next < H_MIN)
 
