@@ -41,7 +41,10 @@ iteration is restarted from the error vector itself (dominated by the unstable m
 ρ allowed only to grow. A step across a contact change (where f has a kink and the
 step's error grows as h², not h³) is the usual cause of a large rejected error here
 (99 % of the rejections at ω = 1e-4 had a contact toggle inside the step): such a step
-triggers the guard only when the step before it was rejected too. tests/test_rkc.py
+triggers the guard only when the step before it was rejected too, and its first retry
+ends inside the bracket of stage times where the stages first saw the toggle (the kink
+lock, :data:`KINK_LOCK`: the kink then lies near an end of the step, where its error
+vanishes). tests/test_rkc.py
 checks ρ against the dense Hessian's spectrum, and that a run whose ρ is deliberately
 made 5× too small still ends within tolerance.
 
@@ -105,7 +108,7 @@ H_MIN = 1e-9  # a step below this [τ0] is a fault (reported as non-finite)
 FAC_MIN, FAC_MAX, FAC_SAFETY = 0.1, 10.0, 0.8
 # A first rejection across a contact change is retried with the step ending inside the
 # bracket of stage times (c_{k−1} h, c_k h) where the first toggle was seen, at this
-# fraction of it (None: off; docs/integrators.md, "The kink lock")
+# fraction of it (None: off; docs/integrators.md, "RKC2 as implemented")
 KINK_LOCK = 0.2
 STAGE_PAIRS = True  # two stages per loop iteration (no rotating carry: fewer copies)
 GUARD_RATIO = 4.0  # rejected error / atol above which ρ is re-estimated from the error
