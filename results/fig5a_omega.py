@@ -1,19 +1,48 @@
-"""Fig. 5(a) at the paper's ω from the committed medium runs: mean |a^(n)|, |b^(n)| (the
-particle mean of jamshear.analysis.fourier.magnitudes) at φ = 0.87, N = 1000, γ0 = 0.01 and
-0.02 (absorbing samples where any), ω = 1e-3, 1e-4, 1e-5. Run from the repository root:
-``python results/fig5a_omega.py > results/fig5a_omega.txt``."""
-import h5py, numpy as np, jax
-jax.config.update("jax_enable_x64", True)
+"""Write results/fig5a_omega.txt: the Fourier-mode magnitudes a⁽ⁿ⁾, b⁽ⁿ⁾ (n = 1..K) of
+the medium scale's frequency sweep at φ = 0.87, per ω and γ0, over the absorbing samples
+(all of them where none is absorbing), as the report's fig5_fourier computes them
+(:func:`jamshear.analysis.fourier.magnitudes` of the joined ω runs, extra packings
+included). Run from the repository root::
+
+    python results/fig5a_omega.py
+"""
+
+from pathlib import Path
+
+import numpy as np
+
+import jamshear
 from jamshear.analysis.fourier import magnitudes
-print("# omega gamma0 samples (abs: absorbing ones only; all: none absorbing) a^(1..K) | b^(1..K) [d0]")
-for w, nc in (("0.001", 10), ("0.0001", 10), ("1e-05", 4)):
-    f = f"results/medium/runs/overdamped_N1000_w{w}_nc{nc}_S4_rkc.h5"
-    with h5py.File(f) as h:
-        g = h["gamma0"][()]; ab = h["absorbing"][()].astype(bool)
-        a = h["fourier/a"][()]; b = h["fourier/b"][()]
-    for g0 in (0.01, 0.02):
-        sel = np.isclose(g, g0)
-        use = sel & ab if (sel & ab).any() else sel
-        an = np.asarray(magnitudes(a[use])); bn = np.asarray(magnitudes(b[use]))
-        print(w, g0, int(use.sum()), "abs" if (sel & ab).any() else "all",
-              "a:", " ".join(f"{x:.3g}" for x in an), "| b:", " ".join(f"{x:.3g}" for x in bn))
+from jamshear.reproduce import recipes as RR
+from jamshear.reproduce.pipeline import _ensure
+
+
+def main(out=Path("results/medium"), dest=Path("results/fig5a_omega.txt")):
+    jamshear.enable_x64()
+    r = RR.RECIPES["medium"]
+    jobs = RR.plan(r)
+    todo = [j for j in jobs if "omega" in j.kinds and RR.cached(j, r, out)]
+    ctx, _ = _ensure(r, out, jobs, todo, [], lambda *a: None)
+    lines = ["# omega gamma0 samples (abs: absorbing ones only; all: none absorbing) "
+             "a^(1..K) | b^(1..K) [d0]",
+             "# from the medium scale's omega runs and their extra parts in "
+             "results/medium/runs (phi = 0.87), the magnitudes of "
+             "jamshear.analysis.fourier.magnitudes as in the report's fig5_fourier; "
+             "written by results/fig5a_omega.py"]
+    for run in ctx.omega_runs():
+        for g in sorted({g for _, g in run.job.groups}):
+            idx = run.idx(ctx.phi0, g, True)
+            tag = "abs"
+            if idx.size == 0:
+                idx, tag = run.idx(ctx.phi0, g), "all"
+            a = np.asarray(magnitudes(run.data["fourier/a"][idx]))
+            b = np.asarray(magnitudes(run.data["fourier/b"][idx]))
+            lines.append(f"{run.job.omega:g} {g:g} {idx.size} {tag} a: "
+                         + " ".join(f"{x:.3g}" for x in a) + " | b: "
+                         + " ".join(f"{x:.3g}" for x in b))
+    dest.write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()

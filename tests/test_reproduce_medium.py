@@ -80,7 +80,7 @@ def test_rkc_cost_model_follows_the_measured_evaluation_counts():
     ev = [RR.rkc_evals_per_cycle(w) for w in ws]
     assert all(a > b for a, b in zip(ev, ev[1:]))
     r = RP.RECIPES["medium"]
-    jobs = {j.omega: j for j in RP.plan(r) if "omega" in j.kinds}
+    jobs = {j.omega: j for j in RP.plan(r) if "omega" in j.kinds and not j.packing_set}
     e4, e5 = (RP.estimate(jobs[w], r) for w in (1e-4, 1e-5))
     # same samples: the cost ratio is the ratio of evaluations per cycle × n_c
     ratio = (RR.rkc_evals_per_cycle(1e-5) * jobs[1e-5].cycles
