@@ -299,6 +299,14 @@ def test_extra_phi0_packings_join_the_frequency_sweep(tmp_path):
     G = np.asarray(om.data["G_loss"])[om.idx(0.87, 0.01)]
     assert row["lin"] == pytest.approx(np.mean(lin), rel=1e-9)
     assert row["ex"] == pytest.approx(np.mean(G - np.asarray(lin)), rel=1e-9, abs=1e-15)
+    # an ω whose extra part is unfinished is left out whole by --cached-only (its main
+    # part alone holds other packings than the other ω's), not drawn from half its samples
+    (out / "runs" / f"{extra[0].name}.h5").unlink()
+    lines = []
+    res = RP.reproduce(recipe=r, out=out, figures=["fig3b_residual"], cached_only=True,
+                       log=lines.append)
+    assert "fig3b_residual" in res["skipped"]
+    assert any("left out" in str(x) for x in lines)
 
 
 def test_residual_verdict_tells_zero_plateau_and_falling_apart():

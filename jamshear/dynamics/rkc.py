@@ -42,9 +42,9 @@ iteration is restarted from the error vector itself (dominated by the unstable m
 step's error grows as h², not h³) is the usual cause of a large rejected error here
 (99 % of the rejections at ω = 1e-4 had a contact toggle inside the step): such a step
 triggers the guard only when the step before it was rejected too, and its first retry
-ends inside the bracket of stage times where the stages first saw the toggle (the kink
-lock, :data:`KINK_LOCK`: the kink then lies near an end of the step, where its error
-vanishes). tests/test_rkc.py
+is shortened to end inside the bracket of stage times where the stages first saw the
+toggle (at 0.1 h at least; the kink lock, :data:`KINK_LOCK`: the kink then lies near an
+end of the step, where its error vanishes). tests/test_rkc.py
 checks ρ against the dense Hessian's spectrum, and that a run whose ρ is deliberately
 made 5× too small still ends within tolerance.
 
@@ -429,7 +429,8 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
                 # needs (Y_j over Y_{j−2}), so the loop carry never rotates, which cost
                 # copies of the (N, 2) states and (P,) contacts at every stage
                 def two(i, sc):
-                    ya, yb, pa, pb, tog, bad, kf = sc  # Y_{j−1}, Y_{j−2}; contacts alike
+                    # Y_{j−1}, Y_{j−2}; contacts at Y_{j−2} (pa) and Y_{j−3} (pb, dead)
+                    ya, yb, pa, pb, tog, bad, kf = sc
                     j = 2 + 2 * i
                     yb, pb, tog, bad, kf = one_stage(j, ya, yb, pa, tog, bad, kf)
                     ya, pa, tog, bad, kf = one_stage(j + 1, yb, ya, pb, tog, bad, kf)
@@ -469,11 +470,12 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
             fac = jnp.where(accept & c.rejected, jnp.minimum(fac, 1.0), fac)
             fac = jnp.clip(fac, FAC_MIN, FAC_MAX)
             fac = jnp.where(bad, 0.5, jnp.where(accept, fac, jnp.minimum(fac, 1.0)))
-            if kink_lock is not None:
+            if kink_lock is not None and stage_contacts:
                 # a first rejection across a contact change (the toggle first seen at
-                # stage state Y_k, so f's kink lies in (c_{k−1} h, c_k h)): the retry
-                # ends inside that bracket, so that the kink sits near an end of a step,
-                # where its error vanishes (docs/integrators.md, "The kink lock")
+                # stage state Y_k, so f's kink lies in (c_{k−1} h, c_k h)): the retry is
+                # shortened to end inside that bracket (at 0.1 h at least), so that the
+                # kink sits near an end of a step, where its error vanishes
+                # (docs/integrators.md, "RKC2 as implemented")
                 kb = jnp.clip(kf, 1, ns)
                 c_lo = jnp.where(kb > 1, co[4, kb - 1], 0.0)
                 c_hi = jnp.where(kb == ns, 1.0, co[4, kb])

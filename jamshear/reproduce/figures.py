@@ -193,17 +193,21 @@ def _pm_n(m, e, n):
     return "no samples" if not n else f"{pm(m, e)}, {int(n)}"
 
 
-def _phi0_packings(ctx):
-    """Packing indices of every φ0 sample of the frequency sweep (main and extra)."""
+def _phi0_packings(ctx, gamma0):
+    """Packing indices of the frequency sweep's φ0 samples at the γ0 nearest ``gamma0``
+    (main and extra parts, every ω: the packings whose G'' the ω series averages)."""
     runs = ctx.omega_runs()
-    idx = [r.packing_index[r.idx(ctx.phi0, g)] for r in runs
-           for g in {g for _, g in r.job.groups}]
+    idx = []
+    for r in runs:
+        g = _nearest([g for _, g in r.job.groups], gamma0)
+        idx.append(r.packing_index[r.idx(ctx.phi0, g)])
     return runs[0].job.N, np.unique(np.concatenate(idx))
 
 
-def _linear(ctx, omegas, cycle=None):
-    """Mean over the frequency sweep's φ0 packings of the exact linear response."""
-    N, idx = _phi0_packings(ctx)
+def _linear(ctx, omegas, gamma0, cycle=None):
+    """Mean exact linear response over the packings of the ω series at ``gamma0``
+    (:func:`_phi0_packings`)."""
+    N, idx = _phi0_packings(ctx, gamma0)
     rows = ctx.linear(N, idx, omegas, cycle=cycle or 3)
     get = lambda n: np.mean([r[n] for r in rows], axis=0)  # noqa: E731
     return get("G_storage"), get("G_loss"), get("G_storage_from_rest"), get("G_loss_from_rest")
@@ -226,7 +230,7 @@ def fig3_loss(ctx):
     _, GT, _, _, _ = _grid(ctx, "sweep", "Gpp_T", phis, True, "theory")
     w = _omega_series(ctx, 0.01, "G_loss", True)
     lw = np.logspace(np.log10(w[:, 0].min()) - 0.5, np.log10(w[:, 0].max()) + 0.5, 30)
-    _, lin_gpp, _, _ = _linear(ctx, lw)
+    _, lin_gpp, _, _ = _linear(ctx, lw, 0.01)
     aqs, aqs_txt = None, "no AQS runs (jamshear.aqs missing)"
     if ctx.has("aqs"):
         r = _aqs_runs(ctx)[-1]  # the most strain steps per cycle
@@ -444,9 +448,9 @@ def figS_kelvin_voigt(ctx):
     G = _omega_series(ctx, g0, "G_storage", False)
     H = _omega_series(ctx, g0, "G_loss", False)
     lw = np.logspace(np.log10(G[:, 0].min()) - 0.5, np.log10(G[:, 0].max()) + 0.5, 30)
-    lg, lh, _, _ = _linear(ctx, lw)
+    lg, lh, _, _ = _linear(ctx, lw, g0)
     ncyc = ctx.omega_runs()[0].job.cycles
-    sg, sh, rg, rh = _linear(ctx, G[:, 0], cycle=ncyc)
+    sg, sh, rg, rh = _linear(ctx, G[:, 0], g0, cycle=ncyc)
     fig = PL.kelvin_voigt(G[:, 0], G[:, 1], G[:, 2], H[:, 1], H[:, 2], lw, lg, lh, g0,
                           rest=(G[:, 0], rg, rh))
     rows = [(w, pm(G[j, 1], G[j, 2]), pm(H[j, 1], H[j, 2]), sg[j], sh[j], rg[j], rh[j],
@@ -729,8 +733,9 @@ def residual_verdict(rows, aqs) -> list[str]:
             dm, de, dn = paired_change(a[-1], a[-2])  # the same packings at every M
             paired = dn >= 3 and np.isfinite(de) and de > 0
             z = dm / de if paired else zc
-            moved = [f"{x:+.2g}" for x in (np.asarray(a[-1]["ex_samples"])
-                                           - np.asarray(a[-2]["ex_samples"]))] if paired else []
+            hi_, lo_ = (dict(zip(np.asarray(x["packings"]).tolist(), x["ex_samples"]))
+                        for x in (a[-1], a[-2]))
+            moved = [f"{hi_[k] - lo_[k]:+.2g}" for k in sorted(set(hi_) & set(lo_))]
             out.append(f"AQS at γ0 = {g:g}: G'' = " + ", ".join(
                 f"{pm(x['G'], x['G_se'])} (M = {x['M']})" for x in a)
                 + f"; from M = {a[-2]['M']} to {a[-1]['M']} it changes by "
@@ -750,7 +755,7 @@ def fig3b_residual(ctx):
     cols = PL._colors(len(gs))
     ws = np.array(sorted({r["omega"] for r in rows}))
     lw = np.logspace(np.log10(ws.min()) - 0.3, np.log10(ws.max()) + 0.3, 25)
-    _, lin_gpp, _, _ = _linear(ctx, lw)
+    _, lin_gpp, _, _ = _linear(ctx, lw, 0.01)  # the packings of the γ0 = 0.01 series
     for c, g in zip(cols, gs):
         rs = sorted((r for r in rows if r["gamma0"] == g), key=lambda r: r["omega"])
         w = [r["omega"] for r in rs]
@@ -761,7 +766,8 @@ def fig3b_residual(ctx):
         for x in (x for x in aqs if np.isclose(x["gamma0"], g)):
             ax[1].errorbar([ws.min() / 10 ** (0.3 + 0.15 * np.log2(x["M"] / 64))], [x["G"]],
                            yerr=[x["G_se"]], fmt="s", mfc="none", color=c, capsize=2)
-    ax[0].plot(lw, lin_gpp, "k--", lw=1, label="$G''_{lin}$ (exact linear response)")
+    ax[0].plot(lw, lin_gpp, "k--", lw=1,
+               label="$G''_{lin}$ (exact; mean of the $\\gamma_0$=0.01 packings)")
     ax[0].set(xscale="log", yscale="log", xlabel=r"$\omega\tau_0$", ylabel=r"$G''$ [$k$]",
               title=f"(a) $\\phi$ = {ctx.phi0}, N = {ctx.omega_runs()[0].job.N}")
     ax[0].legend(fontsize=8)

@@ -45,12 +45,20 @@ def reproduce(scale: str = "tiny", out="reproduce", figures=None, *, yes: bool =
     skipped = {}
     if cached_only:
         # draw from the finished runs only: a figure needs every run of its kinds,
-        # except the ω and AQS series, where each run is a complete sample set itself
+        # except the ω and AQS series, where each member (one ω with its extra part,
+        # one M) is a complete sample set once all of its runs are finished; a member
+        # with an unfinished part is left out whole (its parts hold other packings)
         done = [j for j in todo if cached(j, recipe, out)]
+        partial = {_series_member(j) for j in todo if j not in done
+                   and set(j.kinds) & set(SERIES_KINDS)}
+        for m in sorted(partial, key=str):
+            log(f"cached_only: series member (omega, n_c, M) = {m} left out, a part of it "
+                "is unfinished")
         for f in names:
             for k in FIGURES[f][0]:
                 of_k = [j for j in todo if k in j.kinds]
-                fin = [j for j in of_k if j in done]
+                fin = [j for j in of_k if j in done and not (
+                    k in SERIES_KINDS and _series_member(j) in partial)]
                 if not fin or (k not in SERIES_KINDS and len(fin) < len(of_k)):
                     skipped[f] = f"cached_only: the {k} runs are not all finished"
         todo = [j for j in done if any(set(j.kinds) & set(FIGURES[f][0] + FIGURES[f][1])
@@ -96,7 +104,8 @@ def reproduce(scale: str = "tiny", out="reproduce", figures=None, *, yes: bool =
             "new": [j.name for j in new], "runs": est, "CPU_COST": CPU_COST,
             "RKC_EVALS_PER_CYCLE": {str(k): v for k, v in RKC_EVALS_PER_CYCLE.items()}},
             indent=1))
-    ctx, timings = _ensure(recipe, out, jobs, todo, new, log)
+    ctx, timings = _ensure(recipe, out, jobs, todo, new, log,
+                           partial if cached_only else frozenset())
     result["new_runs"] = len(timings)
     sections = []
     for f in names:
@@ -132,7 +141,14 @@ def context(scale: str = "tiny", out="reproduce-tiny", figures=None, log=print):
     return _ensure(recipe, out, jobs, todo, new, log)[0]
 
 
-def _ensure(recipe, out, jobs, todo, new, log):
+def _series_member(j):
+    """The member of an ω or AQS series a job belongs to (an ω with its extra part)."""
+    return (j.omega, j.cycles, j.aqs_steps)
+
+
+def _ensure(recipe, out, jobs, todo, new, log, partial=frozenset()):
+    """Run ``new``, then read every job of ``todo`` into the figures' Context; a job is
+    left out of the series kinds where its member is in ``partial`` (unfinished parts)."""
     out.mkdir(parents=True, exist_ok=True)
     timings = {}
     by_n = {}  # samples per φ of the main packings of each N
@@ -153,6 +169,8 @@ def _ensure(recipe, out, jobs, todo, new, log):
         r = Run(out / "runs" / f"{j.name}.h5", j,
                 packing_index=packing_indices(j, recipe, by_n[j.N]))
         for k in j.kinds:
+            if k in SERIES_KINDS and _series_member(j) in partial:
+                continue
             runs.setdefault(k, []).append(r)
     # one Run per kind, except the frequency sweep and the AQS step series: one Run per ω
     # (its extra part joined to it) and per M
@@ -169,7 +187,7 @@ def _join_series(runs):
     """Runs of a series kind joined per member (same ω, n_c and M), in the given order."""
     by = {}
     for r in runs:
-        by.setdefault((r.job.omega, r.job.cycles, r.job.aqs_steps), []).append(r)
+        by.setdefault(_series_member(r.job), []).append(r)
     return [Run.joined(v) for v in by.values()]
 
 

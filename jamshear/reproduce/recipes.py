@@ -289,6 +289,10 @@ def plan(recipe: Recipe) -> list[Job]:
         if not r.omega_extra_gamma0:
             raise ParameterError(f"recipe {r.scale!r}: omega_extra_samples="
                                  f"{r.omega_extra_samples} needs omega_extra_gamma0")
+        if r.omega_extra_seed == r.seed:
+            raise ParameterError(f"recipe {r.scale!r}: omega_extra_seed="
+                                 f"{r.omega_extra_seed} must differ from seed={r.seed} "
+                                 "(the extras would repeat the main packings)")
         jobs += [Job(["omega"], r.N, w, r.cycles_at(w), r.omega_extra_samples,
                      [(phi0, g) for g in r.omega_extra_gamma0], part="extra",
                      packing_set="extra", **od) for w in r.omegas]
@@ -542,7 +546,12 @@ def run_job(job: Job, recipe: Recipe, pk_all, samples_per_phi: int, out: Path, l
             ckpt.unlink()
             res = R.run(pk, cfg, checkpoint=ckpt, progress=False, meta=meta, hook=hook)
     res.attrs["wall_seconds"] = hook.spent()
-    res.attrs["packings_hash"] = packing_hash(pk_all)
+    # the hash of the packing file the samples come from (the main packings, or the
+    # extras: pk_all holds both when extra jobs are planned)
+    n_main = len(recipe.phis) * samples_per_phi
+    own = (range(n_main, pk_all.n_samples) if job.packing_set == "extra"
+           else range(min(n_main, pk_all.n_samples)))
+    res.attrs["packings_hash"] = packing_hash(pk_all.select(list(own)))
     R.write_run(path, res)
     for p in (ckpt, hook.wall):
         if p.exists():
