@@ -337,6 +337,13 @@ def test_residual_verdict_tells_zero_plateau_and_falling_apart():
         (-1e-3, np.std([0, -1e-4, 1e-4, 0], ddof=1) / 2, 4))
     (vp,) = RF.residual_verdict([lo, nx], [])
     assert "paired over 4 packings" in vp and "not levelled off" in vp
+    # G'' falling exactly as ω^0.4 over the decade, per packing: the test finds it 0 SE away
+    Gn = np.array([2e-3, 6e-3, 9e-3, 4e-3])
+    Gl = Gn * 10 ** -0.4 * (1 + np.array([1e-3, -1e-3, 2e-3, -2e-3]))
+    lo2, nx2 = (dict(x, G_samples=g) for x, g in ((lo, Gl), (nx, Gn)))
+    (v4,) = RF.residual_verdict([lo2, nx2], [])
+    z = float(v4.split("ω^0.4 continued from ω = 0.0001 is ")[1].split(" SE")[0])
+    assert abs(z) < 1.0, v4
     (vc,) = RF.residual_verdict([{k: v for k, v in x.items() if k not in ("packings",)}
                                  for x in (lo, nx)], [])
     assert "combined SE" in vc and "consistent with a plateau" in vc

@@ -652,7 +652,8 @@ def residual_loss(ctx):
             rows.append(dict(gamma0=g, omega=r.job.omega, n=n, n_abs=na, G=m, G_se=e,
                              lin=float(np.mean(lin)), ex=xm, ex_se=xe,
                              ex_abs=am, ex_abs_se=ae, frac=float(ab.mean()),
-                             packings=np.asarray(r.packing_index[idx]), ex_samples=ex))
+                             packings=np.asarray(r.packing_index[idx]), ex_samples=ex,
+                             G_samples=np.asarray(G)))
     aqs = []
     for r in _aqs_runs(ctx):
         for g in sorted({g for _, g in r.job.groups}):
@@ -669,6 +670,9 @@ def _z(a, ea, b, eb):
     """(a − b) in combined standard errors."""
     s = np.hypot(ea if np.isfinite(ea) else 0.0, eb if np.isfinite(eb) else 0.0)
     return float((a - b) / s) if s > 0 else float("nan")
+
+
+POWER_LAW_TEST = 0.4  # the exponent of G'' ∝ ω^p the issue saw at N = 256 (1e-3 → 1e-4)
 
 
 def paired_change(lo, nx):
@@ -714,6 +718,16 @@ def residual_verdict(rows, aqs) -> list[str]:
              + ("consistent with zero at both ω (G'' is the linear response)" if zero else
                 "consistent with a plateau" if flat else "not levelled off")
              + f" at these {lo['n']} samples")
+        if paired and not zero and "G_samples" in lo and "G_samples" in nx:
+            # the issue's fall G'' ∝ ω^0.4 (N = 256, 1e-3 → 1e-4) continued to the lowest
+            # ω, tested per packing: G''(lo) − (ω_lo/ω_nx)^0.4 G''(nx)
+            f = (lo["omega"] / nx["omega"]) ** POWER_LAW_TEST
+            a = dict(zip(np.asarray(lo["packings"]).tolist(), np.asarray(lo["G_samples"])))
+            b = dict(zip(np.asarray(nx["packings"]).tolist(), np.asarray(nx["G_samples"])))
+            pm_, pe_, pn_ = mean_se(np.asarray([a[k] - f * b[k] for k in sorted(set(a) & set(b))]))
+            s += (f"; G'' ∝ ω^{POWER_LAW_TEST:g} continued from ω = {nx['omega']:g} is "
+                  f"{pm_ / pe_:.1f} SE from the data (per packing, G''(lo) − "
+                  f"{f:.3g} G''(next) = {pm(pm_, pe_)}, {pn_} packings)")
         if flat and not zero and lo["ex"] > 0:  # how large a change the data still allow
             bound = abs(dm if paired else lo["ex"] - nx["ex"]) + 2 * (
                 de if paired else np.hypot(lo["ex_se"], nx["ex_se"]))
