@@ -295,29 +295,11 @@ def test_too_small_rho_is_caught_by_the_guard(reference_packing):
     fault. (Measured in CI: over this 1/8 cycle the run without the ρ guard rejected as
     many steps and ended as close — the error control's rejections alone catch the
     instability here, so the guard's own share is not shown by this test.)"""
-    import jax
-    import jax.numpy as jnp
-
-    from jamshear import accumulate as A
-    from jamshear.dynamics.overdamped import ListParams, System
-
-    ref = reference_packing
-    L = ref["L"]
-    s0 = jnp.asarray(ref["positions"] / L)[None]
-    sysm = System(jnp.array([L]), jnp.asarray(ref["diameters"])[None], jnp.array([0.01]),
-                  jnp.ones(1), jnp.ones(1))
-    lp = ListParams(1.0, 0.3, 1024)
-    n_step = R.oscillation(1e-3, 0.05, 1).steps_per_cycle
-    dt = 2 * math.pi / (1e-3 * n_step)
     out = {}
     for name, kw in [("honest", {}), ("guarded", dict(rho_scale=0.2))]:
-        st = rkc.rkc(n_step, dt, lp, 1e-8, **kw)
-        state = st.init(s0, sysm)
-        acc = A.init(1, s0.shape[1], lp.capacity, 5)
-        one = jax.tree.map(lambda a: a[0] if jnp.ndim(a) else a, (state, acc, sysm))
-        f = jax.jit(lambda s, a, y: st.advance(s, a, y, n_step // 8, False))
-        o, a, fault = f(*one)
+        o, _, fault = _direct(reference_packing, 0.01, 8, False, **kw)
         out[name] = (np.asarray(o.s), int(o.rejected), bool(fault), float(o.rho))
+    L = reference_packing["L"]
     ok = out["honest"][0]
     d_guard = np.max(np.abs(out["guarded"][0] - ok)) * L
     assert d_guard < 1e-5 and not out["guarded"][2], out
@@ -410,9 +392,10 @@ def test_two_host_devices_equal_one(reference_packing, tmp_path):
         np.testing.assert_array_equal(out[2][k], out[1][k], err_msg=k)
 
 
-def _advance_stretch(ref, n_frac, **kw):
-    """One sample of the reference packing, γ0 = 0.02, ω = 1e-3, ``1/n_frac`` of a cycle
-    from rest through :func:`rkc.rkc` directly: (positions, σ sums, counters)."""
+def _direct(ref, gamma0, n_frac, measure, atol=1e-8, **kw):
+    """One sample of the reference packing at ``gamma0``, ω = 1e-3, ``1/n_frac`` of a
+    cycle from rest through :func:`rkc.rkc` directly (``kw``: its test options):
+    ``(state, accumulators, fault)`` of the sample."""
     import jax
     import jax.numpy as jnp
 
@@ -421,16 +404,22 @@ def _advance_stretch(ref, n_frac, **kw):
 
     L = ref["L"]
     s0 = jnp.asarray(ref["positions"] / L)[None]
-    sysm = System(jnp.array([L]), jnp.asarray(ref["diameters"])[None], jnp.array([0.02]),
+    sysm = System(jnp.array([L]), jnp.asarray(ref["diameters"])[None], jnp.array([gamma0]),
                   jnp.ones(1), jnp.ones(1))
     lp = ListParams(1.0, 0.3, 1024)
     n_step = R.oscillation(1e-3, 0.05, 1).steps_per_cycle
     dt = 2 * math.pi / (1e-3 * n_step)
-    st = rkc.rkc(n_step, dt, lp, kw.pop("atol", 1e-8), **kw)
+    st = rkc.rkc(n_step, dt, lp, atol, **kw)
     state = st.init(s0, sysm)
     acc = A.init(1, s0.shape[1], lp.capacity, 5)
     one = jax.tree.map(lambda a: a[0] if jnp.ndim(a) else a, (state, acc, sysm))
-    o, a, fault = jax.jit(lambda s, a, y: st.advance(s, a, y, n_step // n_frac, True))(*one)
+    return jax.jit(lambda s, a, y: st.advance(s, a, y, n_step // n_frac, measure))(*one)
+
+
+def _advance_stretch(ref, n_frac, **kw):
+    """:func:`_direct` at γ0 = 0.02 with the measured sums: (positions, σ sums, toggles,
+    counters)."""
+    o, a, fault = _direct(ref, 0.02, n_frac, True, **kw)
     assert not bool(fault)
     return (np.asarray(o.s), np.asarray(a.sum_sin), np.asarray(a.toggles),
             int(o.nfev), int(o.accepted), int(o.rejected))
