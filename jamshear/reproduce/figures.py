@@ -675,17 +675,23 @@ def _z(a, ea, b, eb):
 POWER_LAW_TEST = 0.4  # the exponent of G'' ∝ ω^p the issue saw at N = 256 (1e-3 → 1e-4)
 
 
+def _paired(lo, nx, key):
+    """Per-sample arrays ``lo[key]``, ``nx[key]`` over the packings both rows hold, matched
+    by packing index (sorted): ``(a, b)``."""
+    a = dict(zip(np.asarray(lo["packings"]).tolist(), np.asarray(lo[key])))
+    b = dict(zip(np.asarray(nx["packings"]).tolist(), np.asarray(nx[key])))
+    both = sorted(set(a) & set(b))
+    return np.asarray([a[k] for k in both], float), np.asarray([b[k] for k in both], float)
+
+
 def paired_change(lo, nx):
     """Change of the excess from row ``nx`` to row ``lo`` over the packings both hold
     (the same packing at both ω): ``(mean, standard error, pairs)`` of the per-packing
     differences lo − nx; ``(nan, nan, 0)`` without per-sample data."""
     if "packings" not in lo or "packings" not in nx:
         return float("nan"), float("nan"), 0
-    a = dict(zip(np.asarray(lo["packings"]).tolist(), np.asarray(lo["ex_samples"])))
-    b = dict(zip(np.asarray(nx["packings"]).tolist(), np.asarray(nx["ex_samples"])))
-    d = [a[k] - b[k] for k in sorted(set(a) & set(b))]
-    m, e, n = mean_se(np.asarray(d, float)) if d else (float("nan"), float("nan"), 0)
-    return m, e, n
+    a, b = _paired(lo, nx, "ex_samples")
+    return mean_se(a - b) if a.size else (float("nan"), float("nan"), 0)
 
 
 def residual_verdict(rows, aqs) -> list[str]:
@@ -722,9 +728,8 @@ def residual_verdict(rows, aqs) -> list[str]:
             # the issue's fall G'' ∝ ω^0.4 (N = 256, 1e-3 → 1e-4) continued to the lowest
             # ω, tested per packing: G''(lo) − (ω_lo/ω_nx)^0.4 G''(nx)
             f = (lo["omega"] / nx["omega"]) ** POWER_LAW_TEST
-            a = dict(zip(np.asarray(lo["packings"]).tolist(), np.asarray(lo["G_samples"])))
-            b = dict(zip(np.asarray(nx["packings"]).tolist(), np.asarray(nx["G_samples"])))
-            pm_, pe_, pn_ = mean_se(np.asarray([a[k] - f * b[k] for k in sorted(set(a) & set(b))]))
+            a, b = _paired(lo, nx, "G_samples")
+            pm_, pe_, pn_ = mean_se(a - f * b)
             s += (f"; G'' ∝ ω^{POWER_LAW_TEST:g} continued from ω = {nx['omega']:g} is "
                   f"{pm_ / pe_:.1f} SE from the data (per packing, G''(lo) − "
                   f"{f:.3g} G''(next) = {pm(pm_, pe_)}, {pn_} packings)")
@@ -747,9 +752,7 @@ def residual_verdict(rows, aqs) -> list[str]:
             dm, de, dn = paired_change(a[-1], a[-2])  # the same packings at every M
             paired = dn >= 3 and np.isfinite(de) and de > 0
             z = dm / de if paired else zc
-            hi_, lo_ = (dict(zip(np.asarray(x["packings"]).tolist(), x["ex_samples"]))
-                        for x in (a[-1], a[-2]))
-            moved = [f"{hi_[k] - lo_[k]:+.2g}" for k in sorted(set(hi_) & set(lo_))]
+            moved = [f"{x:+.2g}" for x in np.subtract(*_paired(a[-1], a[-2], "ex_samples"))]
             out.append(f"AQS at γ0 = {g:g}: G'' = " + ", ".join(
                 f"{pm(x['G'], x['G_se'])} (M = {x['M']})" for x in a)
                 + f"; from M = {a[-2]['M']} to {a[-1]['M']} it changes by "

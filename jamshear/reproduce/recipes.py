@@ -380,6 +380,21 @@ def estimate(job: Job, recipe: Recipe, devices: int = 1) -> dict:
 # ------------------------------------------------------------------ packings and runs
 
 
+def _prepare_and_compress(N: int, phis: tuple, samples: int, seed: int) -> list:
+    """``samples`` packings prepared at ``phis[0]`` and compressed step by step through
+    the rest (docs/model.md §3): one :class:`~jamshear.io.Packings` per φ, in order."""
+    from jamshear import packing as PK
+    from jamshear.io import Packings
+
+    pk0, _, _ = PK.prepare(N, phis[0], samples, seed=seed)
+    parts, r, L = [pk0], pk0.positions, pk0.box_size
+    for phi in phis[1:]:
+        r, L = PK.compress(r, pk0.diameters, L, phi)
+        parts.append(Packings(np.asarray(r), pk0.diameters, np.asarray(L),
+                              PK.packing_fraction(pk0.diameters, L)))
+    return parts
+
+
 def packings_for(recipe: Recipe, N: int, samples: int, out: Path, log=print):
     """Packings of every φ (φ-major, ``samples`` each), cached; returns
     ``(Packings, phi_J per sample or None)``. All φ come from one seed: the lowest φ is
@@ -398,12 +413,8 @@ def packings_for(recipe: Recipe, N: int, samples: int, out: Path, log=print):
             return pk, (np.asarray(pj) if pj is not None else None)
     t0 = time.time()
     log(f"preparing {samples} packings of N={N} at phi={phis[0]} then compressing ...")
-    pk0, _, _ = PK.prepare(N, phis[0], samples, seed=recipe.seed)
-    parts, r, L = [pk0], pk0.positions, pk0.box_size
-    for phi in phis[1:]:
-        r, L = PK.compress(r, pk0.diameters, L, phi)
-        parts.append(Packings(np.asarray(r), pk0.diameters, np.asarray(L),
-                              PK.packing_fraction(pk0.diameters, L)))
+    parts = _prepare_and_compress(N, phis, samples, recipe.seed)
+    pk0 = parts[0]
     pj = None
     if recipe.phi_j == "packing":
         log("estimating phi_J per sample by decompression ...")
@@ -426,7 +437,7 @@ def extra_packings_for(recipe: Recipe, N: int, out: Path, log=print):
     (prepared at the lowest φ, compressed step by step) from ``omega_extra_seed``, only
     the φ0 ones kept; no φ_J (the frequency sweep does not use it)."""
     from jamshear import packing as PK
-    from jamshear.io import Packings, read_packings, write_packings
+    from jamshear.io import read_packings, write_packings
 
     path = out / f"packings_N{N}_extra.h5"
     phis = tuple(sorted(recipe.phis))
@@ -440,12 +451,7 @@ def extra_packings_for(recipe: Recipe, N: int, out: Path, log=print):
     t0 = time.time()
     log(f"preparing {n} extra packings of N={N} at phi={phis[0]}, compressing to "
         f"{phis[-1]} ...")
-    pk0, _, _ = PK.prepare(N, phis[0], n, seed=recipe.omega_extra_seed)
-    r, L = pk0.positions, pk0.box_size
-    for phi in phis[1:]:
-        r, L = PK.compress(r, pk0.diameters, L, phi)
-    pk = Packings(np.asarray(r), pk0.diameters, np.asarray(L),
-                  PK.packing_fraction(pk0.diameters, L))
+    pk = _prepare_and_compress(N, phis, n, recipe.omega_extra_seed)[-1]
     st = PK.packing_stats(pk.positions, pk.diameters, pk.box_size)
     write_packings(path, pk, {"pressure": st.pressure, "z": st.z, "energy": st.energy},
                    {"recipe_key": json.dumps(want), "N": N, "seed": recipe.omega_extra_seed})
