@@ -252,26 +252,38 @@ def _add_at(n: int, idx, values, sorted_: bool = False):
 
 
 def _pair_core(s, i, j, mask, dij, L, gamma, k):
-    """Forces ``(N,)`` complex, ``f_x y (P,)`` and contacts ``(P,)`` of one system
-    ``s (N, 2)``; ``L, γ, k`` scalars or per-pair ``(P,)``."""
+    """Forces ``(N,)`` complex, ``f_x y (P,)``, contacts ``(P,)`` and overlaps
+    ``δ = d_ij − r (P,)`` of one system ``s (N, 2)``; ``L, γ, k`` scalars or per-pair
+    ``(P,)``."""
     n = s.shape[0]
     sx, sy = s[:, 0], s[:, 1]
     dx, dy = minimum_image_xy(_take(sx, i, True) - _take(sx, j),
                               _take(sy, i, True) - _take(sy, j), L, gamma)
     r = jnp.sqrt(jnp.where(mask, dx * dx + dy * dy, 1.0))
-    c = k * (dij - r) / r  # −U'(r)/r where δ = d_ij − r > 0; its sign is the sign of δ
+    delta = dij - r
+    c = k * delta / r  # −U'(r)/r where δ = d_ij − r > 0; its sign is the sign of δ
     contact = mask & (c > 0)
     coef = jnp.where(contact, c, 0.0)
     f = lax.complex(coef * dx, coef * dy)
     force = lax.scatter_sub(_add_at(n, i, f, True), j[:, None], f, _SCATTER,
                             mode=_IN_BOUNDS)
-    return force, f.real * dy, contact
+    return force, f.real * dy, contact, delta
 
 
 def _pair_pass_one(s, i, j, mask, dij, L, gamma, k):
     """One sample: ``s (N, 2)``, pair arrays ``(P,)``, scalars ``L, γ, k``."""
-    force, fx_y, contact = _pair_core(s, i, j, mask, dij, L, gamma, k)
+    force, fx_y, contact, _ = _pair_core(s, i, j, mask, dij, L, gamma, k)
     return force, -jnp.sum(fx_y) / L**2, contact, -fx_y / L**2
+
+
+def pair_pass_overlaps(s, pairs: PairList, L, gamma, k):
+    """:func:`pair_pass_complex` of one sample (``s (N, 2)``, pairs ``(P,)``, scalars
+    ``L, γ, k``) with a fifth output, the overlaps ``δ = d_ij − r (P,)`` [d0] (> 0 in
+    contact; meaningless where ``pairs.mask`` is false), for the adaptive stepper's
+    prediction of contact changes (:mod:`jamshear.dynamics.rkc`)."""
+    force, fx_y, contact, delta = _pair_core(s, pairs.i, pairs.j, pairs.mask, pairs.dij, L,
+                                             gamma, k)
+    return force, -jnp.sum(fx_y) / L**2, contact, -fx_y / L**2, delta
 
 
 def _pair_pass_flat(s, i, j, mask, dij, L, gamma, k):
@@ -280,9 +292,10 @@ def _pair_pass_flat(s, i, j, mask, dij, L, gamma, k):
     nb, n = s.shape[:2]
     p = i.shape[-1]
     per_pair = [jnp.broadcast_to(x[:, None], (nb, p)).reshape(-1) for x in (L, gamma, k)]
-    force, fx_y, contact = _pair_core(s.reshape(nb * n, 2), batching.offset_indices(i, n),
-                                      batching.offset_indices(j, n), mask.reshape(-1),
-                                      dij.reshape(-1), *per_pair)
+    force, fx_y, contact, _ = _pair_core(s.reshape(nb * n, 2),
+                                         batching.offset_indices(i, n),
+                                         batching.offset_indices(j, n), mask.reshape(-1),
+                                         dij.reshape(-1), *per_pair)
     fx_y = fx_y.reshape(nb, p)
     L2 = (L**2)[:, None]
     return (force.reshape(nb, n), -jnp.sum(fx_y, axis=-1) / L2[:, 0], contact.reshape(nb, p),

@@ -188,6 +188,25 @@ def test_per_pair_stress_of_the_kernel():
     np.testing.assert_allclose(np.asarray(F.real), np.asarray(F_plain[..., 0]), atol=1e-13)
 
 
+def test_overlaps_of_the_kernel():
+    """The overlaps ``d_ij − r`` that the one-sample kernel returns for the adaptive
+    stepper equal those of the energy module's separations (independent path), their sign
+    is the contact state, and the other outputs are :func:`pair_pass_complex`'s."""
+    s, pl, L, g = _batch([51])
+    one = jax.tree.map(lambda a: a[0], pl)
+    out = jax.jit(E.pair_pass_overlaps)(s[0], one, L[0], g[0], 0.8)
+    ref = jax.jit(E.pair_pass_complex)(s[0], one, L[0], g[0], 0.8)
+    for a, b in zip(out[:4], ref):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    dr = np.asarray(E.separations(s[0], one, L[0], g[0]))
+    mask = np.asarray(one.mask)
+    want = (np.asarray(one.dij) - np.linalg.norm(dr, axis=-1))[mask]
+    got = np.asarray(out[4])[mask]
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-14)
+    np.testing.assert_array_equal(got > 0, np.asarray(out[2])[mask])
+    assert 0 < np.sum(got > 0) < mask.sum()
+
+
 def test_flat_batch_mode_equals_the_sample_map():
     """``batch_mode="flat"`` (one system with offset indices, the default off CPU) gives
     the numbers of the per-sample map to round-off: per-sample boxes, strains and k."""
