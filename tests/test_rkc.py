@@ -439,12 +439,13 @@ def test_two_stages_per_iteration_are_the_same_arithmetic(reference_packing, mon
 @pytest.mark.slow
 def test_kink_lock_cuts_rejections_and_keeps_the_answer(reference_packing):
     """The kink lock (a rejected step across a contact change retried to end in the
-    toggle's stage bracket) rejects fewer steps across the contact changes of a quarter
-    cycle at γ0 = 0.02, and the positions and σ sums stay as close to a tight run
-    (atol 1e-11) as the controller without it."""
-    tight = _advance_stretch(reference_packing, 4, atol=1e-11, kink_lock=None)
-    off = _advance_stretch(reference_packing, 4, kink_lock=None)
-    on = _advance_stretch(reference_packing, 4)
+    toggle's stage bracket; contact changes not predicted) rejects fewer steps across
+    the contact changes of a quarter cycle at γ0 = 0.02, and the positions and σ sums
+    stay as close to a tight run (atol 1e-11) as the controller without it."""
+    tight = _advance_stretch(reference_packing, 4, atol=1e-11, kink_lock=None,
+                             predict=False)
+    off = _advance_stretch(reference_packing, 4, kink_lock=None, predict=False)
+    on = _advance_stretch(reference_packing, 4, predict=False)
     assert off[2].sum() > 0  # contacts do change in this stretch
     assert on[5] < off[5], (on[3:], off[3:])
     L = reference_packing["L"]
@@ -452,3 +453,54 @@ def test_kink_lock_cuts_rejections_and_keeps_the_answer(reference_packing):
         e_off = np.max(np.abs(off[k] - tight[k])) * scale
         e_on = np.max(np.abs(on[k] - tight[k])) * scale
         assert e_on < 2 * e_off + 1e-12, (k, e_on, e_off)
+
+
+@pytest.mark.slow
+def test_predicted_contact_changes_cut_rejections_and_evaluations(reference_packing):
+    """Steps that end at the contact change predicted from the gap rates
+    (:func:`jamshear.energy.next_toggle`) reject fewer steps and take fewer force
+    evaluations over the contact changes of a quarter cycle at γ0 = 0.02, and the
+    positions and σ sums stay as close to a tight run (atol 1e-11, no prediction)."""
+    tight = _advance_stretch(reference_packing, 4, atol=1e-11, predict=False)
+    off = _advance_stretch(reference_packing, 4, predict=False)
+    on = _advance_stretch(reference_packing, 4)
+    assert off[2].sum() > 0  # contacts do change in this stretch
+    assert on[5] < off[5] and on[3] < off[3], (on[3:], off[3:])
+    L = reference_packing["L"]
+    for k, scale in ((0, L), (1, 1.0)):
+        e_off = np.max(np.abs(off[k] - tight[k])) * scale
+        e_on = np.max(np.abs(on[k] - tight[k])) * scale
+        assert e_on < 2 * e_off + 1e-12, (k, e_on, e_off)
+
+
+def test_next_toggle_finds_the_first_contact_change_of_a_motion(reference_packing):
+    """The secant prediction of the first contact change (rkc.next_toggle, from the
+    overlaps now and a short time k earlier) against the change itself, found by scanning
+    the overlaps ``d_ij − |Δr|`` of the straight motion ``s + v t`` (energy.separations:
+    not the code under test) on a fine grid of times."""
+    import jax.numpy as jnp
+
+    from jamshear import energy as E
+    from jamshear import pairs as P
+
+    L = reference_packing["L"]
+    s = jnp.asarray(reference_packing["positions"] / L)
+    d = jnp.asarray(reference_packing["diameters"])
+    pl = P.build(s, d, L, 0.0, float(d.max()) + 0.3, 1024)
+    v = jnp.asarray(np.random.default_rng(5).normal(0.0, 1e-3, s.shape))
+    mask = np.asarray(pl.mask)
+
+    def overlaps(t):
+        dr = np.asarray(E.separations(s + v * t, pl, L, 0.0))
+        return np.asarray(pl.dij) - np.linalg.norm(dr, axis=-1)
+
+    k = 1e-4
+    got = float(rkc.next_toggle(jnp.asarray(overlaps(0.0)), jnp.asarray(overlaps(-k)), k,
+                                pl.mask))
+    ts = np.linspace(0.0, 2.0 * got, 4001)[1:]
+    sign0 = overlaps(0.0)[mask] > 0
+    first = next(t for t in ts if np.any((overlaps(t)[mask] > 0) != sign0))
+    assert abs(first - got) <= 2 * (ts[1] - ts[0]) + 1e-3 * got, (got, first)
+    # nothing approaching a change (no motion): none predicted
+    same = jnp.asarray(overlaps(0.0))
+    assert np.isinf(float(rkc.next_toggle(same, same, k, pl.mask)))

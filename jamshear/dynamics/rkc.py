@@ -44,9 +44,12 @@ step's error grows as h², not h³) is the usual cause of a large rejected error
 triggers the guard only when the step before it was rejected too, and its first retry
 is shortened to end inside the bracket of stage times where the stages first saw the
 toggle (at 0.1 h at least; the kink lock, :data:`KINK_LOCK`: the kink then lies near an
-end of the step, where its error vanishes). tests/test_rkc.py
-checks ρ against the dense Hessian's spectrum, and that a run whose ρ is deliberately
-made 5× too small still ends within tolerance.
+end of the step, where its error vanishes). Most contact changes are not met that way
+but foreseen: each step ends just past (×1.02) the first sign change of a pair overlap
+``d_ij − r`` predicted from its secant over the last accepted step (:func:`next_toggle`;
+the overlaps come with the force evaluation) when that comes before the proposed step's
+end (and after 0.1 of it). tests/test_rkc.py checks ρ against the dense Hessian's spectrum, and
+that a run whose ρ is deliberately made 5× too small still ends within tolerance.
 
 Pair list: a step starts with a list valid to half the skin (rebuilt otherwise, with
 the shear-aware test of :func:`jamshear.pairs.needs_rebuild`); every stage state
@@ -110,6 +113,10 @@ FAC_MIN, FAC_MAX, FAC_SAFETY = 0.1, 10.0, 0.8
 # bracket of stage times (c_{k−1} h, c_k h) where the first toggle was seen, at this
 # fraction of it (None: off; docs/integrators.md, "RKC2 as implemented")
 KINK_LOCK = 0.2
+# A step ends just past the first contact change predicted from the overlaps' secant
+# (:func:`next_toggle`), at (1 + PREDICT_PAD) of its time, unless that is nearer than
+# PREDICT_MIN of the proposed step (grazing pairs; docs/integrators.md)
+PREDICT_MIN, PREDICT_PAD = 0.1, 0.02
 STAGE_PAIRS = True  # two stages per loop iteration (no rotating carry: fewer copies)
 GUARD_RATIO = 4.0  # rejected error / atol above which ρ is re-estimated from the error
 # the measured cycle's sums (updated in a branch of their own: most cycles skip them):
@@ -218,6 +225,7 @@ class Eval(NamedTuple):
     psig: Array  # (P,) per-pair stress [k]
     f2: Array  # () Σ|F_i|² [k² d0²]
     gamma: Array  # () strain
+    delta: Array  # (P,) overlaps d_ij − r [d0] (contact changes are its sign changes)
 
 
 class Stepper(NamedTuple):
@@ -229,11 +237,11 @@ class Stepper(NamedTuple):
 def evaluate(s, pairs, sys1: System, gamma) -> Eval:
     """Bare force evaluation (the stage of RKC): the fast pair pass of
     :func:`jamshear.energy.pair_pass_complex`, one sample."""
-    fz, sigma, contact, psig = E.pair_pass_complex(s, pairs, sys1.L, gamma, sys1.k)
+    fz, sigma, contact, psig, delta = E.pair_pass_overlaps(s, pairs, sys1.L, gamma, sys1.k)
     fx, fy = fz.real, fz.imag
     inv = 1.0 / (sys1.zeta * sys1.L)
     v = jnp.stack([inv * (fx - gamma * fy), inv * fy], axis=-1)
-    return Eval(fz, v, sigma, contact, psig, jnp.sum(fx * fx + fy * fy), gamma)
+    return Eval(fz, v, sigma, contact, psig, jnp.sum(fx * fx + fy * fy), gamma, delta)
 
 
 def power_lambda(s, pairs, sys1: System, gamma, fz0, v, iters: int):
@@ -258,9 +266,20 @@ def power_lambda(s, pairs, sys1: System, gamma, fz0, v, iters: int):
     return lam, v
 
 
+def next_toggle(delta, delta_p, k, valid):
+    """Time from now to the first contact change predicted from the overlaps ``δ (P,)``
+    now and ``δ_p (P,)`` a time ``k`` earlier: the secant ``δ̇ ≈ (δ − δ_p)/k`` meets
+    ``δ = 0`` after ``−δ/δ̇ = k δ/(δ_p − δ)`` where ``δ δ̇ < 0`` (a contact opening or a
+    gap closing), for the pairs ``valid (P,)``. Returns ``()``: the smallest such time
+    [τ0] (``inf`` when no pair approaches a change)."""
+    d = delta_p - delta
+    ok = valid & (delta * d > 0)
+    return k * jnp.min(jnp.where(ok, delta / jnp.where(ok, d, 1.0), jnp.inf))
+
+
 def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int = S_MAX,
         rho_scale: float = 1.0, rho_guard: bool = True, stage_contacts: bool = True,
-        kink_lock="default"):
+        kink_lock="default", predict: bool = True):
     """The RKC2 stepper of the run engine.
 
     Args:
@@ -270,7 +289,8 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
       s_max: stage cap; rho_scale, rho_guard, stage_contacts: for tests only (a
         deliberately wrong ρ, the rejection guard off, N_cc from step ends only);
         kink_lock: where in the toggle's stage bracket a retried step ends
-        (:data:`KINK_LOCK`; None: the elementary controller alone).
+        (:data:`KINK_LOCK`; None: the elementary controller alone); predict: end steps
+        at predicted contact changes (:data:`PREDICT_MIN`, :data:`PREDICT_PAD`).
     Returns:
       :class:`Stepper`: ``init(s0 (B, N, 2), system) -> RKCState`` and the per-sample
       ``advance(state1, acc1, system1, nsteps, measure)`` (no batch axis) that moves one
@@ -345,6 +365,7 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
             sig_p: Array
             f2_p: Array
             psig_p: Array
+            delta_p: Array  # overlaps there (the secant of the contact-change prediction)
             s_p: Array
             u_p: Array
             have_p: Array  # False at a chunk start: the first step is a trapezoid
@@ -353,8 +374,8 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
         c0 = C(st._replace(nfev=st.nfev + 1), jnp.zeros((), st.s.dtype), ev0,
                jnp.ones((), st.s.dtype), st.h, acc, jnp.asarray(nsteps <= 0),
                jnp.asarray(False), jnp.asarray(False), jnp.zeros_like(ev0.sigma),
-               jnp.zeros_like(ev0.f2), jnp.zeros_like(ev0.psig), st.s, u0,
-               jnp.asarray(False))
+               jnp.zeros_like(ev0.f2), jnp.zeros_like(ev0.psig),
+               jnp.zeros_like(ev0.delta), st.s, u0, jnp.asarray(False))
 
         def cond(c):
             return ~(c.done | c.fault | c.st.pairs.overflow)
@@ -382,15 +403,25 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
             st = c.st
             need = P.needs_rebuild(st.pairs, st.s, sys1.L, c.ev.gamma, lp.r_cut,
                                    0.5 * lp.skin)
-            per = tuple(getattr(c.acc, f) for f in A.PER_PAIR) + (c.psig_p,)
+            per = tuple(getattr(c.acc, f) for f in A.PER_PAIR) + (c.psig_p, c.delta_p)
             pairs, ev, per = jax.lax.cond(need, rebuild, lambda o: o[1:],
                                           (st.s, st.pairs, c.ev, per))
-            per, psig_p = per[:-1], per[-1]
+            per, psig_p, delta_p = per[:-2], per[-2], per[-1]
             st = st._replace(pairs=pairs, nfev=st.nfev + need.astype(st.nfev.dtype),
                              since=jnp.where(need, RHO_EVERY, st.since))
             acc = c.acc._replace(**dict(zip(A.PER_PAIR, per)))
             rem = T - c.tau
             h1 = jnp.minimum(st.h, cap_num / st.rho)
+            if predict:
+                # end the step just past the first contact change predicted from the
+                # overlaps' secant over the last accepted step, so that f's kink lies at
+                # the step's end (where its error vanishes) instead of inside it (a
+                # rejection, the kink lock's retry); a nearer one (a grazing pair) is
+                # left to the kink lock
+                t_tog = next_toggle(ev.delta, delta_p, (u_at(c.tau) - c.u_p) * dt_eff,
+                                    st.pairs.mask & c.have_p)
+                cut = (t_tog < h1) & (t_tog > PREDICT_MIN * h1)
+                h1 = jnp.where(cut, (1.0 + PREDICT_PAD) * t_tog, h1)
             last = h1 >= rem
             h = jnp.where(last, rem, jnp.where(2.0 * h1 >= rem, 0.5 * rem, h1))
             tau_b = jnp.where(last, T, c.tau + h)
@@ -537,6 +568,7 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
             prev = dict(sig_p=jnp.where(accept, ev.sigma, c.sig_p),
                         f2_p=jnp.where(accept, ev.f2, c.f2_p),
                         psig_p=jnp.where(accept, ev.psig, psig_p),
+                        delta_p=jnp.where(accept, ev.delta, delta_p),
                         s_p=jnp.where(accept, y0, c.s_p),
                         u_p=jnp.where(accept, u_a, c.u_p), have_p=c.have_p | accept)
             ev = jax.tree.map(lambda b, a_: jnp.where(accept, b, a_), eb, ev)
