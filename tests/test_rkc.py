@@ -457,8 +457,8 @@ def test_kink_lock_cuts_rejections_and_keeps_the_answer(reference_packing):
 
 @pytest.mark.slow
 def test_predicted_contact_changes_cut_rejections_and_evaluations(reference_packing):
-    """Steps that end at the contact change predicted from the gap rates
-    (:func:`jamshear.energy.next_toggle`) reject fewer steps and take fewer force
+    """Steps that end at the contact change predicted from the overlaps' secant
+    (:func:`rkc.next_toggle`) reject fewer steps and take fewer force
     evaluations over the contact changes of a quarter cycle at γ0 = 0.02, and the
     positions and σ sums stay as close to a tight run (atol 1e-11, no prediction)."""
     tight = _advance_stretch(reference_packing, 4, atol=1e-11, predict=False)

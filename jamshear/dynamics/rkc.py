@@ -48,7 +48,8 @@ end of the step, where its error vanishes). Most contact changes are not met tha
 but foreseen: each step ends just past (×1.02) the first sign change of a pair overlap
 ``d_ij − r`` predicted from its secant over the last accepted step (:func:`next_toggle`;
 the overlaps come with the force evaluation) when that comes before the proposed step's
-end (and after 0.1 of it). tests/test_rkc.py checks ρ against the dense Hessian's spectrum, and
+end (and after 0.1 of it; a nearer one, a grazing pair, turns the prediction off for
+that step). tests/test_rkc.py checks ρ against the dense Hessian's spectrum, and
 that a run whose ρ is deliberately made 5× too small still ends within tolerance.
 
 Pair list: a step starts with a list valid to half the skin (rebuilt otherwise, with
@@ -274,7 +275,8 @@ def next_toggle(delta, delta_p, k, valid):
     [τ0] (``inf`` when no pair approaches a change)."""
     d = delta_p - delta
     ok = valid & (delta * d > 0)
-    return k * jnp.min(jnp.where(ok, delta / jnp.where(ok, d, 1.0), jnp.inf))
+    m = jnp.min(jnp.where(ok, delta / jnp.where(ok, d, 1.0), jnp.inf))
+    return jnp.where(m < jnp.inf, k * m, jnp.inf)  # no 0 · inf at a chunk start (k = 0)
 
 
 def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int = S_MAX,
@@ -421,7 +423,8 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
                 t_tog = next_toggle(ev.delta, delta_p, (u_at(c.tau) - c.u_p) * dt_eff,
                                     st.pairs.mask & c.have_p)
                 cut = (t_tog < h1) & (t_tog > PREDICT_MIN * h1)
-                h1 = jnp.where(cut, (1.0 + PREDICT_PAD) * t_tog, h1)
+                # (never longer than h1: the stage cap and h_max hold)
+                h1 = jnp.where(cut, jnp.minimum((1.0 + PREDICT_PAD) * t_tog, h1), h1)
             last = h1 >= rem
             h = jnp.where(last, rem, jnp.where(2.0 * h1 >= rem, 0.5 * rem, h1))
             tau_b = jnp.where(last, T, c.tau + h)
