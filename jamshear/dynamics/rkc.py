@@ -236,8 +236,8 @@ class Stepper(NamedTuple):
 
 
 def evaluate(s, pairs, sys1: System, gamma) -> Eval:
-    """Bare force evaluation (the stage of RKC): the fast pair pass of
-    :func:`jamshear.energy.pair_pass_complex`, one sample."""
+    """Bare force evaluation (the stage of RKC): the fast pair pass of one sample,
+    :func:`jamshear.energy.pair_pass_overlaps` (with the pairs' overlaps)."""
     fz, sigma, contact, psig, delta = E.pair_pass_overlaps(s, pairs, sys1.L, gamma, sys1.k)
     fx, fy = fz.real, fz.imag
     inv = 1.0 / (sys1.zeta * sys1.L)
@@ -413,6 +413,7 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
                              since=jnp.where(need, RHO_EVERY, st.since))
             acc = c.acc._replace(**dict(zip(A.PER_PAIR, per)))
             rem = T - c.tau
+            u_a = u_at(c.tau)
             h1 = jnp.minimum(st.h, cap_num / st.rho)
             if predict:
                 # end the step just past the first contact change predicted from the
@@ -420,7 +421,7 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
                 # the step's end (where its error vanishes) instead of inside it (a
                 # rejection, the kink lock's retry); a nearer one (a grazing pair) is
                 # left to the kink lock
-                t_tog = next_toggle(ev.delta, delta_p, (u_at(c.tau) - c.u_p) * dt_eff,
+                t_tog = next_toggle(ev.delta, delta_p, (u_a - c.u_p) * dt_eff,
                                     st.pairs.mask & c.have_p)
                 cut = (t_tog < h1) & (t_tog > PREDICT_MIN * h1)
                 # (never longer than h1: the stage cap and h_max hold)
@@ -428,7 +429,7 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
             last = h1 >= rem
             h = jnp.where(last, rem, jnp.where(2.0 * h1 >= rem, 0.5 * rem, h1))
             tau_b = jnp.where(last, T, c.tau + h)
-            u_a, u_b = u_at(c.tau), jnp.where(last, u_end, u_at(c.tau + h))
+            u_b = jnp.where(last, u_end, u_at(c.tau + h))
             ns = jnp.minimum(stages_for(h, st.rho), s_max)
             co = tab[:, ns]  # (5, s_max + 1)
             y0, f0 = st.s, ev.v
