@@ -271,9 +271,10 @@ def _pair_core(s, i, j, mask, dij, L, gamma, k):
 
 
 def _pair_pass_one(s, i, j, mask, dij, L, gamma, k):
-    """One sample: ``s (N, 2)``, pair arrays ``(P,)``, scalars ``L, γ, k``."""
-    force, fx_y, contact, _ = _pair_core(s, i, j, mask, dij, L, gamma, k)
-    return force, -jnp.sum(fx_y) / L**2, contact, -fx_y / L**2
+    """One sample: ``s (N, 2)``, pair arrays ``(P,)``, scalars ``L, γ, k``; the four
+    outputs of :func:`pair_pass_complex` and the overlaps ``δ (P,)``."""
+    force, fx_y, contact, delta = _pair_core(s, i, j, mask, dij, L, gamma, k)
+    return force, -jnp.sum(fx_y) / L**2, contact, -fx_y / L**2, delta
 
 
 def pair_pass_overlaps(s, pairs: PairList, L, gamma, k):
@@ -281,9 +282,7 @@ def pair_pass_overlaps(s, pairs: PairList, L, gamma, k):
     ``L, γ, k``) with a fifth output, the overlaps ``δ = d_ij − r (P,)`` [d0] (> 0 in
     contact; meaningless where ``pairs.mask`` is false), for the adaptive stepper's
     prediction of contact changes (:mod:`jamshear.dynamics.rkc`)."""
-    force, fx_y, contact, delta = _pair_core(s, pairs.i, pairs.j, pairs.mask, pairs.dij, L,
-                                             gamma, k)
-    return force, -jnp.sum(fx_y) / L**2, contact, -fx_y / L**2, delta
+    return _pair_pass_one(s, pairs.i, pairs.j, pairs.mask, pairs.dij, L, gamma, k)
 
 
 def _pair_pass_flat(s, i, j, mask, dij, L, gamma, k):
@@ -326,12 +325,12 @@ def pair_pass_complex(s, pairs: PairList, L, gamma, k, batch_mode: str | None = 
     args = (s.reshape(nb, n, 2), pairs.i.reshape(nb, p), pairs.j.reshape(nb, p),
             pairs.mask.reshape(nb, p), pairs.dij.reshape(nb, p), *per_sample)
     if nb == 1:
-        force, sigma, contact, pair_sigma = _pair_pass_one(*(a[0] for a in args))
+        force, sigma, contact, pair_sigma, _ = _pair_pass_one(*(a[0] for a in args))
     elif batch_mode == "flat":
         force, sigma, contact, pair_sigma = _pair_pass_flat(*args)
     else:
         force, sigma, contact, pair_sigma = batching.map_over_batch(
-            lambda a: _pair_pass_one(*a), args, (nb,))
+            lambda a: _pair_pass_one(*a)[:4], args, (nb,))
     return (force.reshape(batch + (n,)), sigma.reshape(batch), contact.reshape(batch + (p,)),
             pair_sigma.reshape(batch + (p,)))
 

@@ -425,6 +425,15 @@ def _advance_stretch(ref, n_frac, **kw):
             int(o.nfev), int(o.accepted), int(o.rejected))
 
 
+def _assert_as_close(on, off, tight, L):
+    """The positions (in d0) and σ sums of stretch ``on`` within twice the distance of
+    ``off`` from ``tight`` (outputs of :func:`_advance_stretch`)."""
+    for k, scale in ((0, L), (1, 1.0)):
+        e_off = np.max(np.abs(off[k] - tight[k])) * scale
+        e_on = np.max(np.abs(on[k] - tight[k])) * scale
+        assert e_on < 2 * e_off + 1e-12, (k, e_on, e_off)
+
+
 def test_two_stages_per_iteration_are_the_same_arithmetic(reference_packing, monkeypatch):
     """The stage loop that writes Y_j over Y_{j−2} (no rotating carry, rkc.STAGE_PAIRS)
     does the operations of the one-stage loop in the same order: the same bits."""
@@ -448,11 +457,7 @@ def test_kink_lock_cuts_rejections_and_keeps_the_answer(reference_packing):
     on = _advance_stretch(reference_packing, 4, predict=False)
     assert off[2].sum() > 0  # contacts do change in this stretch
     assert on[5] < off[5], (on[3:], off[3:])
-    L = reference_packing["L"]
-    for k, scale in ((0, L), (1, 1.0)):
-        e_off = np.max(np.abs(off[k] - tight[k])) * scale
-        e_on = np.max(np.abs(on[k] - tight[k])) * scale
-        assert e_on < 2 * e_off + 1e-12, (k, e_on, e_off)
+    _assert_as_close(on, off, tight, reference_packing["L"])
 
 
 @pytest.mark.slow
@@ -466,11 +471,7 @@ def test_predicted_contact_changes_cut_rejections_and_evaluations(reference_pack
     on = _advance_stretch(reference_packing, 4)
     assert off[2].sum() > 0  # contacts do change in this stretch
     assert on[5] < off[5] and on[3] < off[3], (on[3:], off[3:])
-    L = reference_packing["L"]
-    for k, scale in ((0, L), (1, 1.0)):
-        e_off = np.max(np.abs(off[k] - tight[k])) * scale
-        e_on = np.max(np.abs(on[k] - tight[k])) * scale
-        assert e_on < 2 * e_off + 1e-12, (k, e_on, e_off)
+    _assert_as_close(on, off, tight, reference_packing["L"])
 
 
 def test_next_toggle_finds_the_first_contact_change_of_a_motion(reference_packing):
