@@ -33,12 +33,14 @@ grow as √ρ, and 1.1 saved 2.4 % of the evaluations at ω = 1e-4), with
 λ the largest Hessian eigenvalue from a power iteration on finite differences of the
 force (``‖F(r + η v) − F(r)‖ / (η ‖v‖ ζ)``, the force is piecewise linear in r, so the
 difference is the Hessian times v up to the contacts a 1e-7 d0 move toggles): 200
-iterations at the start, then 10 warm-started ones after every list rebuild and every
-``RHO_EVERY`` accepted steps (the contact network, hence λ, changes slowly between
-them). The guard for the case the estimate is too small: an unstable mode grows
-geometrically and enters the error estimate, the step is rejected, and the power
-iteration is restarted from the error vector itself (dominated by the unstable mode) with
-ρ allowed only to grow. A step across a contact change (where f has a kink and the
+iterations at the start, then ``RHO_ITERS`` = 3 warm-started ones after every list
+rebuild and every ``RHO_EVERY`` accepted steps (the contact network, hence λ, changes
+slowly between them, so the warm vector is nearly converged: 3 instead of 10 took 2.6–5.7 %
+fewer evaluations at ω = 1e-4 and 1e-5, the moduli's errors equal within 2.5 %). The guard
+for the case the estimate is too small: an unstable mode grows geometrically and enters
+the error estimate, the step is rejected, and the power iteration is restarted from the
+error vector itself (dominated by the unstable mode) for ``RHO_ITERS_GUARD`` = 10
+iterations, with ρ allowed only to grow. A step across a contact change (where f has a kink and the
 step's error grows as h², not h³) is the usual cause of a large rejected error here
 (99 % of the rejections at ω = 1e-4 had a contact toggle inside the step): such a step
 triggers the guard only when the step before it was rejected too, and its first retry
@@ -105,7 +107,8 @@ S_MAX = 160  # static stage cap
 MIN_STEPS_PER_CYCLE = 2000  # h ≤ T / 2000
 RHO_SAFETY = 1.1
 RHO_EVERY = 25  # accepted steps between warm power iterations
-RHO_ITERS = 10
+RHO_ITERS = 3  # warm iterations of a routine probe (rebuilds, every RHO_EVERY steps)
+RHO_ITERS_GUARD = 10  # iterations restarted from the error vector after a guarded rejection
 RHO_ITERS_COLD = 200
 ETA = 1e-7  # RMS size of the finite-difference probe [d0]
 H_MIN = 1e-9  # a step below this [τ0] is a fault (reported as non-finite)
@@ -245,9 +248,10 @@ def evaluate(s, pairs, sys1: System, gamma) -> Eval:
     return Eval(fz, v, sigma, contact, psig, jnp.sum(fx * fx + fy * fy), gamma, delta)
 
 
-def power_lambda(s, pairs, sys1: System, gamma, fz0, v, iters: int):
-    """Largest Hessian eigenvalue over ζ by ``iters`` power iterations on finite
-    differences of the force around ``s`` (lab-frame vector ``v (N, 2)``, warm start).
+def power_lambda(s, pairs, sys1: System, gamma, fz0, v, iters):
+    """Largest Hessian eigenvalue over ζ by ``iters`` (an int, or a traced one) power
+    iterations on finite differences of the force around ``s`` (lab-frame vector
+    ``v (N, 2)``, warm start).
     Returns ``(λ/ζ, v)``; one force evaluation per iteration."""
     L = sys1.L
 
@@ -395,9 +399,11 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
 
         def probe(ops):
             """ρ from RHO_ITERS warm power iterations (seed ``v``); after a guarded
-            rejection (``grow``) ρ may only grow."""
+            rejection (``grow``: seed the error vector) RHO_ITERS_GUARD of them, and ρ
+            may only grow."""
             s, pairs, gamma, fz, v, rho_old, grow = ops
-            lam, v = power_lambda(s, pairs, sys1, gamma, fz, v, RHO_ITERS)
+            lam, v = power_lambda(s, pairs, sys1, gamma, fz, v,
+                                  jnp.where(grow, RHO_ITERS_GUARD, RHO_ITERS))
             rho = jnp.maximum(RHO_SAFETY * rho_scale * lam, 1e-6)
             return jnp.where(grow, jnp.maximum(rho, rho_old), rho), v
 
@@ -581,7 +587,8 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
             st = st._replace(
                 s=s_new, h=h_next, rho=rho, v=v,
                 since=jnp.where(do_probe, 0, since).astype(st.since.dtype),
-                nfev=st.nfev + ns + jnp.where(do_probe, RHO_ITERS, 0),
+                nfev=st.nfev + ns + jnp.where(do_probe, jnp.where(grow, RHO_ITERS_GUARD,
+                                                                  RHO_ITERS), 0),
                 accepted=st.accepted + accept, rejected=st.rejected + ~accept,
                 max_stages=jnp.where(accept, jnp.maximum(st.max_stages, ns), st.max_stages))
             return c._replace(st=st, tau=jnp.where(accept, tau_b, c.tau), ev=ev,
