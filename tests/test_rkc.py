@@ -60,6 +60,30 @@ def test_stage_rule():
     assert int(rkc.stages_for(314.0, 7.0)) == 1 + int(math.sqrt(1 + 1.54 * 314 * 7))
 
 
+def test_fit_stages_takes_one_stage_fewer_only_where_cheaper_per_unit_time():
+    """rkc.fit_stages over a range of proposed steps: never a longer step nor more
+    stages; where it shortens, exactly one stage fewer at the longest step of that count
+    (1e-6 longer needs the stage back), at no higher cost per unit time
+    ((s + c)/h, c = rkc.STEP_COST), and stable on y' = −ρy (|R_s(−hρ)| ≤ 1 from the
+    stage recursion itself, not the stage rule)."""
+    import jax.numpy as jnp
+
+    rho, c = 6.6, rkc.STEP_COST
+    h = np.geomspace(0.05, 300.0, 4001)
+    hf = np.asarray(rkc.fit_stages(jnp.asarray(h), rho))
+    s = np.asarray(rkc.stages_for(jnp.asarray(h), rho))
+    sf = np.asarray(rkc.stages_for(jnp.asarray(hf), rho))
+    fit = hf < h
+    assert 0.2 < fit.mean() < 0.8  # some of each
+    assert np.all(hf <= h) and np.all(sf[fit] == s[fit] - 1) and np.all(sf[~fit] == s[~fit])
+    assert np.all(np.asarray(rkc.stages_for(jnp.asarray(hf[fit] * (1 + 1e-6)), rho))
+                  == s[fit])
+    assert np.all((sf + c) / hf <= (s + c) / h * (1 + 1e-12))
+    assert np.all(s[fit] > 2)  # two stages are the fewest
+    for k in np.flatnonzero(fit)[::50]:
+        assert abs(_rkc_step_linear(-hf[k] * rho, int(sf[k]))) <= 1 + 1e-12
+
+
 def _three_point_sum(t, g):
     """∫ g over the nodes t (the first step a trapezoid, as at a chunk start)."""
     h = np.diff(t)
@@ -471,6 +495,18 @@ def test_predicted_contact_changes_cut_rejections_and_evaluations(reference_pack
     on = _advance_stretch(reference_packing, 4)
     assert off[2].sum() > 0  # contacts do change in this stretch
     assert on[5] < off[5] and on[3] < off[3], (on[3:], off[3:])
+    _assert_as_close(on, off, tight, reference_packing["L"])
+
+
+@pytest.mark.slow
+def test_stage_fitting_cuts_evaluations_and_keeps_the_answer(reference_packing):
+    """Steps shortened to one stage fewer where that is cheaper per unit time
+    (rkc.fit_stages) take fewer force evaluations over a quarter cycle with contact
+    changes, and the positions and σ sums stay as close to a tight run (atol 1e-11)."""
+    tight = _advance_stretch(reference_packing, 4, atol=1e-11, stage_fit=False)
+    off = _advance_stretch(reference_packing, 4, stage_fit=False)
+    on = _advance_stretch(reference_packing, 4)
+    assert on[3] < off[3], (on[3:], off[3:])
     _assert_as_close(on, off, tight, reference_packing["L"])
 
 

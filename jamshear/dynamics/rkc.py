@@ -28,6 +28,12 @@ unstable one). ``f_{n+1}`` is the next step's ``f_n`` (FSAL: s force evaluations
 accepted step). Steps are clipped to end exactly on the chunk ends of the run (phase
 targets: cycle ends, record phases), so stroboscopic positions are exact.
 
+Stage fitting: the stage count is an integer rounded up from the stability need, so a
+proposed step a little longer than the longest of ``s − 1`` stages pays a whole stage
+for that little; it is shortened to that length when this costs less per unit time,
+``(s − 1 + c)/h_lo ≤ (s + c)/h`` with ``c`` = :data:`STEP_COST` the step's own work in
+evaluations (:func:`fit_stages`; not a step cut at a predicted contact change).
+
 The stiffness bound ρ. ``ρ = 1.1 λ`` (Sommeijer et al.'s code takes 1.2; the stages
 grow as √ρ, and 1.1 saved 2.4 % of the evaluations at ω = 1e-4), with
 λ the largest Hessian eigenvalue from a power iteration on finite differences of the
@@ -121,6 +127,10 @@ KINK_LOCK = 0.2
 # (:func:`next_toggle`), at (1 + PREDICT_PAD) of its time, unless that is nearer than
 # PREDICT_MIN of the proposed step (grazing pairs; docs/integrators.md)
 PREDICT_MIN, PREDICT_PAD = 0.1, 0.02
+# a step's own work beyond its force evaluations, in evaluations (rebuild test, error,
+# controller, quadrature, selects: ~25 µs a step against ~32 µs an evaluation at
+# N = 1000, one core; benchmarks/bench_rkc_step_overhead.py), for :func:`fit_stages`
+STEP_COST = 0.8
 STAGE_PAIRS = True  # two stages per loop iteration (no rotating carry: fewer copies)
 GUARD_RATIO = 4.0  # rejected error / atol above which ρ is re-estimated from the error
 # the measured cycle's sums (updated in a branch of their own: most cycles skip them):
@@ -205,6 +215,20 @@ def stages_for(h, rho):
     return jnp.maximum(2, 1 + jnp.floor(jnp.sqrt(1.0 + 1.54 * h * rho)).astype(jnp.int32))
 
 
+def fit_stages(h, rho, step_cost=STEP_COST):
+    """The proposed step ``h`` [τ0], or the longest step of one stage fewer when that
+    costs less per unit time. With ``s`` = :func:`stages_for` ``(h, ρ)`` stages, the
+    longest step of ``s − 1`` stages is ``h_lo = ((s−1)² − 1)/(1.54 ρ)`` (just below it);
+    it is taken when ``(s − 1 + c)/h_lo ≤ (s + c)/h`` with ``c`` = ``step_cost`` (a
+    step's own work in force evaluations), i.e. when ``h`` lies in the lower part of its
+    stage band, where the stage count was rounded up the most. Never longer than ``h``,
+    never more stages; any broadcastable shapes."""
+    s = stages_for(h, rho)
+    h_lo = ((s - 1) ** 2 - 1) / (1.54 * rho) * (1.0 - 1e-9)  # stages_for(h_lo) = s − 1
+    fit = (s > 2) & (h_lo * (s + step_cost) >= h * (s - 1 + step_cost))
+    return jnp.where(fit, h_lo, h)
+
+
 class RKCState(NamedTuple):
     s: Array  # (B, N, 2) fractional coordinates, unwrapped
     pairs: P.PairList
@@ -285,7 +309,7 @@ def next_toggle(delta, delta_p, k, valid):
 
 def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int = S_MAX,
         rho_scale: float = 1.0, rho_guard: bool = True, stage_contacts: bool = True,
-        kink_lock="default", predict: bool = True):
+        kink_lock="default", predict: bool = True, stage_fit: bool = True):
     """The RKC2 stepper of the run engine.
 
     Args:
@@ -296,7 +320,9 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
         deliberately wrong ρ, the rejection guard off, N_cc from step ends only);
         kink_lock: where in the toggle's stage bracket a retried step ends
         (:data:`KINK_LOCK`; None: the elementary controller alone); predict: end steps
-        at predicted contact changes (:data:`PREDICT_MIN`, :data:`PREDICT_PAD`).
+        at predicted contact changes (:data:`PREDICT_MIN`, :data:`PREDICT_PAD`);
+        stage_fit: shorten a step to one stage fewer where that is cheaper per unit
+        time (:func:`fit_stages`).
     Returns:
       :class:`Stepper`: ``init(s0 (B, N, 2), system) -> RKCState`` and the per-sample
       ``advance(state1, acc1, system1, nsteps, measure)`` (no batch axis) that moves one
@@ -432,6 +458,11 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
                 cut = (t_tog < h1) & (t_tog > PREDICT_MIN * h1)
                 # (never longer than h1: the stage cap and h_max hold)
                 h1 = jnp.where(cut, jnp.minimum((1.0 + PREDICT_PAD) * t_tog, h1), h1)
+            if stage_fit:
+                # one stage fewer where that costs less per unit time (fit_stages); a
+                # step cut at a predicted contact change keeps its end at the change
+                h_fit = fit_stages(h1, st.rho)
+                h1 = jnp.where(cut, h1, h_fit) if predict else h_fit
             last = h1 >= rem
             h = jnp.where(last, rem, jnp.where(2.0 * h1 >= rem, 0.5 * rem, h1))
             tau_b = jnp.where(last, T, c.tau + h)
