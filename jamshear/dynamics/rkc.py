@@ -128,7 +128,7 @@ KINK_LOCK = 0.2
 # PREDICT_MIN of the proposed step (grazing pairs; docs/integrators.md)
 PREDICT_MIN, PREDICT_PAD = 0.1, 0.02
 # a step's own work beyond its force evaluations, in evaluations (rebuild test, error,
-# controller, quadrature, selects: ~25 µs a step against ~32 µs an evaluation at
+# controller, quadrature, selects: 23–38 µs a step against ~32 µs an evaluation at
 # N = 1000, one core; benchmarks/bench_rkc_step_overhead.py), for :func:`fit_stages`
 STEP_COST = 0.8
 STAGE_PAIRS = True  # two stages per loop iteration (no rotating carry: fewer copies)
