@@ -8,7 +8,10 @@ over the same span of time (``1/--frac`` of a cycle); the rounds are interleaved
 change of the machine's load falls on all variants alike, and each variant's time is
 reported as the median of its ratio to the first variant's in the same round. The
 variants cover the same time with their own steps: the ratio is the wall time per unit
-of simulated time. Run on one core with one XLA thread::
+of simulated time. What it leaves out: one chunk (no chunk ends inside the stretch), the
+measured cycle's sums off (``measure=False``: their per-step work is not timed), and no
+accuracy (compare the variants' errors with ``bench_integrators.py``). A variant that
+faults or overflows its pair list is refused. Run on one core with one XLA thread::
 
     XLA_FLAGS="--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1" \\
         taskset -c 0 python benchmarks/bench_rkc_ab.py \\
@@ -65,6 +68,8 @@ def main():
         stp = rkc.rkc(n, dte, lp, args.atol, **opts)
         fn = jax.jit(lambda s, a, y, stp=stp: stp.advance(s, a, y, span, False))
         out = jax.block_until_ready(fn(*start))  # compile; counts of the stretch
+        if bool(out[2]) or bool(out[0].pairs.overflow):
+            raise SystemExit(f"variant {name}: the stretch faulted or overflowed")
         fns[name] = fn
         steps = int(out[0].accepted - start[0].accepted + out[0].rejected
                     - start[0].rejected)

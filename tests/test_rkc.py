@@ -80,6 +80,11 @@ def test_fit_stages_takes_one_stage_fewer_only_where_cheaper_per_unit_time():
                   == s[fit])
     assert np.all((sf + c) / hf <= (s + c) / h * (1 + 1e-12))
     assert np.all(s[fit] > 2)  # two stages are the fewest
+    # and the converse: a kept step (of more than two stages) would not have been
+    # cheaper per unit time at the longest step of one stage fewer
+    keep = ~fit & (s > 2)
+    h_lo = ((s[keep] - 1) ** 2 - 1) / (1.54 * rho)
+    assert np.all((s[keep] - 1 + c) / h_lo > (s[keep] + c) / h[keep])
     for k in np.flatnonzero(fit)[::50]:
         assert abs(_rkc_step_linear(-hf[k] * rho, int(sf[k]))) <= 1 + 1e-12
 
@@ -506,6 +511,7 @@ def test_stage_fitting_cuts_evaluations_and_keeps_the_answer(reference_packing):
     tight = _advance_stretch(reference_packing, 4, atol=1e-11, stage_fit=False)
     off = _advance_stretch(reference_packing, 4, stage_fit=False)
     on = _advance_stretch(reference_packing, 4)
+    assert off[2].sum() > 0  # contacts do change in this stretch
     assert on[3] < off[3], (on[3:], off[3:])
     _assert_as_close(on, off, tight, reference_packing["L"])
 

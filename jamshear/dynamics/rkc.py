@@ -32,7 +32,8 @@ Stage fitting: the stage count is an integer rounded up from the stability need,
 proposed step a little longer than the longest of ``s − 1`` stages pays a whole stage
 for that little; it is shortened to that length when this costs less per unit time,
 ``(s − 1 + c)/h_lo ≤ (s + c)/h`` with ``c`` = :data:`STEP_COST` the step's own work in
-evaluations (:func:`fit_stages`; not a step cut at a predicted contact change).
+evaluations (:func:`fit_stages`; not a step cut at a predicted contact change, a retry
+after a rejection, or the last steps of a chunk).
 
 The stiffness bound ρ. ``ρ = 1.1 λ`` (Sommeijer et al.'s code takes 1.2; the stages
 grow as √ρ, and 1.1 saved 2.4 % of the evaluations at ω = 1e-4), with
@@ -458,13 +459,17 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
                 cut = (t_tog < h1) & (t_tog > PREDICT_MIN * h1)
                 # (never longer than h1: the stage cap and h_max hold)
                 h1 = jnp.where(cut, jnp.minimum((1.0 + PREDICT_PAD) * t_tog, h1), h1)
-            if stage_fit:
-                # one stage fewer where that costs less per unit time (fit_stages); a
-                # step cut at a predicted contact change keeps its end at the change
-                h_fit = fit_stages(h1, st.rho)
-                h1 = jnp.where(cut, h1, h_fit) if predict else h_fit
             last = h1 >= rem
-            h = jnp.where(last, rem, jnp.where(2.0 * h1 >= rem, 0.5 * rem, h1))
+            split = 2.0 * h1 >= rem  # (and not last) the chunk's end in two equal steps
+            if stage_fit:
+                # one stage fewer where that costs less per unit time (fit_stages); not
+                # for a step cut at a predicted contact change (it keeps its end at the
+                # change), a retry (it keeps the length its rejection chose: the kink
+                # lock's bracket) or the chunk's last steps (decided on the unfitted
+                # step, so that a fit never adds a step at the chunk's end)
+                keep = c.rejected | (cut if predict else False)
+                h1 = jnp.where(keep, h1, fit_stages(h1, st.rho))
+            h = jnp.where(last, rem, jnp.where(split, 0.5 * rem, h1))
             tau_b = jnp.where(last, T, c.tau + h)
             u_b = jnp.where(last, u_end, u_at(c.tau + h))
             ns = jnp.minimum(stages_for(h, st.rho), s_max)
