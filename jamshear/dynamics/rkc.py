@@ -42,13 +42,13 @@ force (``‖F(r + η v) − F(r)‖ / (η ‖v‖ ζ)``, the force is piecewise 
 difference is the Hessian times v up to the contacts a 1e-7 d0 move toggles): 200
 iterations at the start, then ``RHO_ITERS`` = 3 warm-started ones after every list
 rebuild and every ``RHO_EVERY`` accepted steps (the contact network, hence λ, changes
-slowly between them, so the warm vector is nearly converged: 3 instead of 10 took 2.6–5.7 %
-fewer evaluations at ω = 1e-4 and 1e-5, the moduli's errors equal within 2.5 %). The guard
-for the case the estimate is too small: an unstable mode grows geometrically and enters
-the error estimate, the step is rejected, and the power iteration is restarted from the
-error vector itself (dominated by the unstable mode) for ``RHO_ITERS_GUARD`` = 10
-iterations, with ρ allowed only to grow. A step across a contact change (where f has a kink and the
-step's error grows as h², not h³) is the usual cause of a large rejected error here
+slowly between them, so the warm vector is nearly converged: 3 instead of 10 took
+2.6–5.7 % fewer evaluations at ω = 1e-4 and 1e-5, the moduli's errors equal within
+2.5 %). The guard for the case the estimate is too small: an unstable mode grows
+geometrically and enters the error estimate, the step is rejected, and the power
+iteration is restarted from the error vector itself (dominated by the unstable mode) for
+``RHO_ITERS_GUARD`` = 10 iterations, with ρ allowed only to grow. A step across a
+contact change (where f has a kink and the step's error grows as h², not h³) is the usual cause of a large rejected error here
 (99 % of the rejections at ω = 1e-4 had a contact toggle inside the step): such a step
 triggers the guard only when the step before it was rejected too, and its first retry
 is shortened to end inside the bracket of stage times where the stages first saw the
@@ -276,8 +276,7 @@ def evaluate(s, pairs, sys1: System, gamma) -> Eval:
 def power_lambda(s, pairs, sys1: System, gamma, fz0, v, iters):
     """Largest Hessian eigenvalue over ζ by ``iters`` (an int, or a traced one) power
     iterations on finite differences of the force around ``s`` (lab-frame vector
-    ``v (N, 2)``, warm start).
-    Returns ``(λ/ζ, v)``; one force evaluation per iteration."""
+    ``v (N, 2)``, warm start). Returns ``(λ/ζ, v)``; one force evaluation per iteration."""
     L = sys1.L
 
     def body(_, carry):
