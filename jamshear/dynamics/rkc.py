@@ -427,9 +427,8 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
             """ρ from RHO_ITERS warm power iterations (seed ``v``); after a guarded
             rejection (``grow``: seed the error vector) RHO_ITERS_GUARD of them, and ρ
             may only grow."""
-            s, pairs, gamma, fz, v, rho_old, grow = ops
-            lam, v = power_lambda(s, pairs, sys1, gamma, fz, v,
-                                  jnp.where(grow, RHO_ITERS_GUARD, RHO_ITERS))
+            s, pairs, gamma, fz, v, rho_old, grow, iters = ops
+            lam, v = power_lambda(s, pairs, sys1, gamma, fz, v, iters)
             rho = jnp.maximum(RHO_SAFETY * rho_scale * lam, 1e-6)
             return jnp.where(grow, jnp.maximum(rho, rho_old), rho), v
 
@@ -609,6 +608,7 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
             since = jnp.where(accept, st.since + 1, jnp.where(grow, RHO_EVERY, st.since))
             v_seed = jnp.where(grow, evec, st.v)
             do_probe = since >= RHO_EVERY
+            iters = jnp.where(grow, RHO_ITERS_GUARD, RHO_ITERS)  # the probe's, if any
             s_new = jnp.where(accept, ys, y0)
             prev = dict(sig_p=jnp.where(accept, ev.sigma, c.sig_p),
                         f2_p=jnp.where(accept, ev.f2, c.f2_p),
@@ -618,12 +618,12 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
                         u_p=jnp.where(accept, u_a, c.u_p), have_p=c.have_p | accept)
             ev = jax.tree.map(lambda b, a_: jnp.where(accept, b, a_), eb, ev)
             rho, v = jax.lax.cond(do_probe, probe, lambda o: (o[5], o[4]),
-                                  (s_new, st.pairs, ev.gamma, ev.fz, v_seed, st.rho, grow))
+                                  (s_new, st.pairs, ev.gamma, ev.fz, v_seed, st.rho, grow,
+                                   iters))
             st = st._replace(
                 s=s_new, h=h_next, rho=rho, v=v,
                 since=jnp.where(do_probe, 0, since).astype(st.since.dtype),
-                nfev=st.nfev + ns + jnp.where(do_probe, jnp.where(grow, RHO_ITERS_GUARD,
-                                                                  RHO_ITERS), 0),
+                nfev=st.nfev + ns + jnp.where(do_probe, iters, 0),
                 accepted=st.accepted + accept, rejected=st.rejected + ~accept,
                 max_stages=jnp.where(accept, jnp.maximum(st.max_stages, ns), st.max_stages))
             return c._replace(st=st, tau=jnp.where(accept, tau_b, c.tau), ev=ev,
