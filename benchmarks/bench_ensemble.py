@@ -72,7 +72,7 @@ def measure(n: int, batch: int, steps: int, mesh, order=None, run_file=None):
     lp = ListParams(1.0, 0.3, cap)
     system = System(jnp.asarray(L), jnp.asarray(diam), jnp.asarray(gamma0),
                     jnp.ones(batch), jnp.ones(batch))
-    cfg = R.make_config(0.01, 1e-2, samples=batch, cycles=20)
+    cfg = R.make_config(0.01, 1e-2, samples=batch, cycles=20, integrator="euler")
     state = overdamped(n_step, dt_eff, lp).init(jnp.asarray(s), system)
     acc = A.init(batch, n, cap, cfg.K)
     chunk = EN.make_chunk(n_step, dt_eff, lp, cfg, False, mesh, order)

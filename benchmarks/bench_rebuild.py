@@ -12,8 +12,9 @@ Two measurements, one XLA thread (as ``bench_step.py``):
    script checks it.
 2. **One cycle of a plastic batch** (γ0 spread over 0.01–0.1 across the B samples, ω =
    1e-2, Δt = 0.05, fresh packings, so samples need rebuilds at different steps):
-   ``overdamped.maybe_rebuild`` as shipped (only the samples that fail the bound are
-   rebuilt: ``lax.cond`` per sample in a ``lax.map``) against the previous version (the
+   the one-sample step as shipped, vmapped by the engine (``overdamped.rebuild_if_needed``:
+   only the samples that fail the bound are rebuilt, ``batching.cond``: a ``lax.cond``
+   per sample in a ``lax.map``) against the previous version (the
    whole batch rebuilt whenever one sample needs it, then selected per sample), with the
    same build. Σσ of the two runs must be identical (same lists, same trajectory).
 """
@@ -34,7 +35,10 @@ import numpy as np  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
+from jamshear import energy as E  # noqa: E402
+from jamshear import engine as EN  # noqa: E402
 from jamshear import pairs as P  # noqa: E402
+from jamshear import protocol as PR  # noqa: E402
 from jamshear.dynamics import overdamped as OD  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
@@ -90,28 +94,36 @@ def cycle_row(n, b):
     lp = OD.ListParams(r_cut, BS.SKIN, P.suggest_capacity(
         P.count_candidates(s, system.L, 0.0, r_cut + BS.SKIN, system.diameters, BS.SKIN),
         1.05, 64))
-    shipped = OD.maybe_rebuild
+    st = OD.overdamped(BS.N_STEP, BS.DT_EFF, lp)
+    state = st.init(s, system)
+    shipped = EN.batch_step(st)  # the one-sample step vmapped: batching.cond per sample
+
+    def per_sample(x):
+        x, aux, _ = shipped(x, system)
+        return x, jnp.any(aux.rebuilt), aux.sigma
+
+    def whole_batch(x):  # the same Euler step with the previous whole-batch rebuild
+        gamma = PR.strain(x.step, BS.N_STEP, system.gamma0)
+        pairs, _, rebuilt = whole_batch_rebuild(x.pairs, x.s, system, gamma, lp)
+        fz, sigma, _, _ = E.pair_pass_complex(x.s, pairs, system.L, gamma, system.k)
+        v = E.fractional_velocity(jnp.stack([fz.real, fz.imag], -1), system.L, gamma,
+                                  system.zeta)
+        return x._replace(s=x.s + BS.DT_EFF * v, pairs=pairs, step=x.step + 1), rebuilt, sigma
+
     out = {}
-    try:
-        for name, fn in (("per-sample", shipped), ("whole-batch", whole_batch_rebuild)):
-            OD.maybe_rebuild = fn
-            st = OD.overdamped(BS.N_STEP, BS.DT_EFF, lp)
-            state = st.init(s, system)
+    for name, step in (("per-sample", per_sample), ("whole-batch", whole_batch)):
+        def loop(state, step=step):
+            def body(_, c):
+                x, k, sg = c
+                x, rebuilt, sigma = step(x)
+                return x, k + rebuilt, sg + sigma
 
-            def loop(state, st=st):
-                def body(_, c):
-                    x, k, sg = c
-                    x, aux, _ = st.step(x, system)
-                    return x, k + aux.rebuilt, sg + aux.sigma
+            return jax.lax.fori_loop(0, BS.N_STEP, body, (state, 0, jnp.zeros(b)))
 
-                return jax.lax.fori_loop(0, BS.N_STEP, body, (state, 0, jnp.zeros(b)))
-
-            f = jax.jit(loop).lower(state).compile()
-            t = time.perf_counter()
-            res = jax.block_until_ready(f(state))
-            out[name] = (time.perf_counter() - t, int(res[1]), np.asarray(res[2]))
-    finally:
-        OD.maybe_rebuild = shipped
+        f = jax.jit(loop).lower(state).compile()
+        t = time.perf_counter()
+        res = jax.block_until_ready(f(state))
+        out[name] = (time.perf_counter() - t, int(res[1]), np.asarray(res[2]))
     (t1, k1, s1), (t2, _, s2) = out["per-sample"], out["whole-batch"]
     print(f"cycle N={n:5d} B={b:3d} ({BS.N_STEP} steps, {k1} steps with a rebuild): "
           f"per-sample {t1:6.1f} s | whole-batch {t2:6.1f} s | x{t2 / t1:.2f} | "

@@ -91,10 +91,10 @@ def worker(n: int, dense_max: int, jaxmd: bool, seed: int = 0) -> dict:
     out["force"] = _median_time(force, s, pl, reps=20)
 
     lp = OD.ListParams(r_cut, SKIN, cap)
-    system = OD.System(jnp.array([L]), dj[None], jnp.array([0.1]), jnp.array([1.0]),
-                       jnp.array([1.0]))
+    system = OD.System(jnp.asarray(L), dj, jnp.asarray(0.1), jnp.asarray(1.0),
+                       jnp.asarray(1.0))  # one sample: the stepper's own shapes
     stepper = OD.overdamped(1257, 0.05, lp)
-    state = jax.jit(stepper.init)(s[None], system)
+    state = jax.jit(stepper.init)(s, system)
     step = jax.jit(lambda st: stepper.step(st, system)[0].s)
     out["step"] = _median_time(step, state, reps=20)
 

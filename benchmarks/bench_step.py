@@ -115,12 +115,15 @@ def stepper_with(variant: str):
 
 
 def loop_fn(stepper, steps: int):
-    """``(state, system) -> (state, (B, 2) Σσ and Σ dissipated)`` over ``steps`` steps."""
+    """``(state, system) -> (state, (B, 2) Σσ and Σ dissipated)`` over ``steps`` steps of
+    the batch (the one-sample step vmapped, as the engine's step order runs it:
+    :func:`jamshear.engine.batch_step`)."""
+    step = EN.batch_step(stepper)
 
     def loop(state, system):
         def body(_, c):
             st, acc = c
-            st, aux, _ = stepper.step(st, system)
+            st, aux, _ = step(st, system)
             return st, acc + jnp.stack([aux.sigma, aux.diag[:, 1]], -1)
 
         return jax.lax.fori_loop(0, steps, body, (state, jnp.zeros((state.s.shape[0], 2))))

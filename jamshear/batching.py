@@ -16,8 +16,19 @@ these ways and give the same numbers (to round-off in the summation order):
 
 Which one a run uses is decided by the engine (:mod:`jamshear.engine`): the step order
 (:func:`default_order`) and the pair pass's batch mode (:func:`default_mode`) follow the
-device platform. The lower layers (pairs, energy, steppers) take a batch and
-call these helpers; none of them chooses a mechanism on its own.
+device platform. The steppers are written for one sample; the engine runs them over a
+batch with :func:`map_samples` (each sample through a chunk in turn) or
+:func:`vmap_samples` (``jax.vmap``: the batch one step at a time). Two per-sample
+operations need their own rule under ``vmap``, and they get it here:
+
+* :func:`cond`, a branch of one sample (a pair-list rebuild), which plain ``vmap``
+  turns into a select that runs the branch for every sample at every step;
+* :func:`per_sample`, a function with a scatter (the pair pass), which runs as a ``map``
+  or ``flat`` batch (:func:`default_mode`) instead of a batched scatter.
+
+Both rules are ``jax.custom_batching.custom_vmap``: without ``vmap`` the function
+itself is traced (the same program as before the rule), and forward-mode
+differentiation passes through.
 """
 
 from __future__ import annotations
@@ -27,6 +38,7 @@ import os
 
 import jax
 import jax.numpy as jnp
+from jax.custom_batching import custom_vmap
 
 MODES = ("map", "flat")
 
@@ -74,17 +86,109 @@ def map_over_batch(fn, args, batch: tuple):
     return jax.tree.map(lambda x: x.reshape(batch + x.shape[1:]), out)
 
 
-def map_samples(fn, tree, keep_axis: bool = False):
-    """``fn`` over the samples of ``tree`` (leading axis B), one after the other
-    (``lax.map``), for the engine's chunk (:func:`jamshear.engine.make_chunk`).
+def _broadcast(tree, batched, n: int):
+    """Leaves of ``tree`` whose flag in ``batched`` is false broadcast to a leading ``n``."""
+    return jax.tree.map(lambda x, b: x if b else jnp.broadcast_to(x, (n,) + jnp.shape(x)),
+                        tree, batched)
+
+
+def _all_batched(tree):
+    return jax.tree.map(lambda _: True, tree)
+
+
+def cond(pred, true_fn, false_fn, operand):
+    """``lax.cond(pred, true_fn, false_fn, operand)`` of one sample that stays a branch
+    over a batch.
+
+    Plain ``vmap`` of ``lax.cond`` with a per-sample ``pred`` evaluates both branches
+    for every sample (a select). Under ``vmap`` this one takes ``true_fn`` only when some
+    sample needs it, and then only for those samples, one after the other::
+
+        cond(any(pred), map(lambda b: cond(pred[b], true_fn, false_fn, operand[b])),
+             vmap(false_fn))
+
+    (a pair-list rebuild: ~5 ms at N = 1000, needed by a sample every few hundred steps).
+    ``true_fn`` and ``false_fn`` take and return pytrees of one sample's arrays and must
+    not close over traced values: everything they read goes through ``operand``.
+    """
+
+    @custom_vmap
+    def branch(pred, operand):
+        return jax.lax.cond(pred, true_fn, false_fn, operand)
+
+    @branch.def_vmap
+    def rule(axis_size, in_batched, pred, operand):
+        pred_b, op_b = in_batched
+        operand = _broadcast(operand, op_b, axis_size)
+        if not pred_b:
+            out = jax.lax.cond(pred, jax.vmap(true_fn), jax.vmap(false_fn), operand)
+        else:
+            def some(op):
+                return jax.lax.map(lambda a: jax.lax.cond(a[0], true_fn, false_fn, a[1]),
+                                   (pred, op))
+            out = jax.lax.cond(jnp.any(pred), some, jax.vmap(false_fn), operand)
+        return out, _all_batched(out)
+
+    return branch(pred, operand)
+
+
+def per_sample(fn, flat=None, mode: str | None = None):
+    """``fn`` of one sample (no batch axis in its arguments) with the batch rule of
+    :func:`default_mode` (or ``mode``): under ``vmap`` the samples run one after the
+    other (``"map"``: ``lax.map`` of ``fn``) or all at once through ``flat`` (``"flat"``:
+    the same arguments with a leading batch axis B, returning ``fn``'s outputs with one;
+    e.g. one system of B·N particles with :func:`offset_indices`). ``fn`` must not close
+    over traced values. A batch of one calls ``fn`` on the sample itself."""
+
+    @custom_vmap
+    def g(*args):
+        return fn(*args)
+
+    @g.def_vmap
+    def rule(axis_size, in_batched, *args):
+        args = _broadcast(args, tuple(in_batched), axis_size)
+        how = check_mode(mode)
+        if axis_size == 1:
+            out = jax.tree.map(lambda x: x[None], fn(*jax.tree.map(lambda x: x[0], args)))
+        elif how == "flat" and flat is not None:
+            out = flat(*args)
+        else:
+            out = jax.lax.map(lambda a: fn(*a), args)
+        return out, _all_batched(out)
+
+    return g
+
+
+def vmap_samples(fn, tree):
+    """``fn`` of one sample over the samples of ``tree`` (leading axis B) with
+    ``jax.vmap``: the batch advances together (one step of every sample, then the next),
+    with the rules of :func:`cond` and :func:`per_sample` inside. Arguments and results
+    as for :func:`map_samples`."""
+    leaves, treedef = jax.tree.flatten(tree)
+    batched = [jnp.ndim(x) > 0 for x in leaves]
+    out_def = []
+
+    def one(xs):
+        out, extra = fn(jax.tree.unflatten(treedef, xs))
+        out, d = jax.tree.flatten(out)
+        out_def.append(d)
+        return out, extra
+
+    out, extra = jax.vmap(one, in_axes=([0 if b else None for b in batched],))(leaves)
+    out = [x if b else x[0] for x, b in zip(out, batched[:len(out)])]
+    return jax.tree.unflatten(out_def[0], out), extra
+
+
+def map_samples(fn, tree):
+    """``fn`` of one sample over the samples of ``tree`` (leading axis B), one after the
+    other (``lax.map``), for the engine's chunk (:func:`jamshear.engine.make_chunk`).
 
     Leaves of ``tree`` without a sample axis (scalars such as a global step count) are
     shared, not mapped. ``fn(one) -> (out, extra)``: the leaves of ``out`` line up with
     the first leaves of ``tree`` (e.g. ``tree = (state, acc, system)``, ``out = (state,
     acc)``); an output leaf whose input was shared comes back unmapped (sample 0's).
-    ``keep_axis``: each sample reaches ``fn`` with a batch axis of length 1 (functions
-    written for a batch) and loses it on the way out. Returns ``(out, extra)``, ``extra``
-    with a leading sample axis.
+    Returns ``(out, extra)``, ``extra`` with a leading sample axis. A batch of one calls
+    ``fn`` on the sample itself (no loop around it).
     """
     leaves, treedef = jax.tree.flatten(tree)
     batched = [jnp.ndim(x) > 0 for x in leaves]
@@ -92,16 +196,18 @@ def map_samples(fn, tree, keep_axis: bool = False):
 
     def one(xs):
         it = iter(xs)
-        full = [(next(it)[None] if keep_axis else next(it)) if b else x
-                for x, b in zip(leaves, batched)]
+        full = [next(it) if b else x for x, b in zip(leaves, batched)]
         out, extra = fn(jax.tree.unflatten(treedef, full))
         out, d = jax.tree.flatten(out)
         out_def.append(d)
-        if keep_axis:
-            out = [x[0] if jnp.ndim(x) > 0 else x for x in out]
         return out, extra
 
-    out, extra = jax.lax.map(one, [x for x, b in zip(leaves, batched) if b])
+    xs = [x for x, b in zip(leaves, batched) if b]
+    if xs and xs[0].shape[0] == 1:
+        out, extra = one([x[0] for x in xs])
+        out = [x[None] if b else x for x, b in zip(out, batched[:len(out)])]
+        return jax.tree.unflatten(out_def[0], out), jax.tree.map(lambda x: x[None], extra)
+    out, extra = jax.lax.map(one, xs)
     out = [x if b else x[0] for x, b in zip(out, batched[:len(out)])]
     return jax.tree.unflatten(out_def[0], out), extra
 

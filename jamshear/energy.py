@@ -307,32 +307,38 @@ def pair_pass_complex(s, pairs: PairList, L, gamma, k, batch_mode: str | None = 
     fourth output, the per-pair stress ``σ_p = x y U'(r)/(r L²) = −f_x y/L²``
     ``(..., P)`` (Eq. 6 before the pair sum; XLA drops it where it is not used).
 
-    ``batch_mode`` (several samples): ``"map"`` runs the samples one after the other
-    (``lax.map``; measured faster on CPU: each sample's data stay in cache), ``"flat"``
-    treats the batch as one system with offset indices (one set of large kernels: what
-    an accelerator wants — chosen there by default, but not measured, as no GPU was lent
-    to this project yet; same numbers as ``"map"`` to round-off, tested). Default:
-    :func:`jamshear.batching.default_mode` (``"map"`` on the CPU backend, ``"flat"`` on
-    any other).
+    ``batch_mode`` (several samples: leading axes here, or the engine's ``vmap`` of a
+    one-sample stepper, both through the rule of :func:`jamshear.batching.per_sample`):
+    ``"map"`` runs the samples one after the other (``lax.map``; measured faster on CPU:
+    each sample's data stay in cache), ``"flat"`` treats the batch as one system with
+    offset indices (one set of large kernels: what an accelerator wants — chosen there by
+    default, but not measured, as no GPU was lent to this project yet; same numbers as
+    ``"map"`` to round-off, tested). Default: :func:`jamshear.batching.default_mode`
+    (``"map"`` on the CPU backend, ``"flat"`` on any other).
     """
-    batch_mode = batching.check_mode(batch_mode)
+    fn = _PAIR_PASS[batching.check_mode(batch_mode)]
     s = jnp.asarray(s)
     batch = s.shape[:-2]
     n, p = s.shape[-2], pairs.i.shape[-1]
     nb = math.prod(batch)
-    per_sample = [jnp.broadcast_to(jnp.asarray(x, s.dtype), batch).reshape(nb)
-                  for x in (L, gamma, k)]
+    scalars = [jnp.broadcast_to(jnp.asarray(x, s.dtype), batch) for x in (L, gamma, k)]
+    if not batch:  # one sample (under the engine's vmap: the rule of batching.per_sample)
+        return fn(s, pairs.i, pairs.j, pairs.mask, pairs.dij, *scalars)
     args = (s.reshape(nb, n, 2), pairs.i.reshape(nb, p), pairs.j.reshape(nb, p),
-            pairs.mask.reshape(nb, p), pairs.dij.reshape(nb, p), *per_sample)
-    if nb == 1:
-        force, sigma, contact, pair_sigma, _ = _pair_pass_one(*(a[0] for a in args))
-    elif batch_mode == "flat":
-        force, sigma, contact, pair_sigma = _pair_pass_flat(*args)
-    else:
-        force, sigma, contact, pair_sigma = batching.map_over_batch(
-            lambda a: _pair_pass_one(*a)[:4], args, (nb,))
+            pairs.mask.reshape(nb, p), pairs.dij.reshape(nb, p),
+            *(x.reshape(nb) for x in scalars))
+    force, sigma, contact, pair_sigma = jax.vmap(fn)(*args)
     return (force.reshape(batch + (n,)), sigma.reshape(batch), contact.reshape(batch + (p,)),
             pair_sigma.reshape(batch + (p,)))
+
+
+def _pair_pass_four(s, i, j, mask, dij, L, gamma, k):
+    return _pair_pass_one(s, i, j, mask, dij, L, gamma, k)[:4]
+
+
+# the pair pass of one sample with its batch rule, one per batch mode
+_PAIR_PASS = {m: batching.per_sample(_pair_pass_four, _pair_pass_flat, mode=m)
+              for m in batching.MODES}
 
 
 def pair_pass_fast(s, pairs: PairList, L, gamma, k):

@@ -7,22 +7,24 @@ takes the stepper state, the accumulators and a number of grid steps and returns
 advanced, with two status flags (all positions finite, a pair list overflowed) that the
 host driver (:mod:`jamshear.driver`) reads between chunks.
 
-Steppers reach the engine through one interface, :class:`ChunkStepper`:
+Steppers reach the engine through one interface, :class:`ChunkStepper`, whose
+``advance`` moves **one sample** (no batch axis) a number of grid steps ahead:
 
 * fixed-step steppers (overdamped Euler, underdamped leapfrog) are ``(init, step)``
-  pairs; :func:`fixed_step` wraps one into ``advance`` (a ``lax.fori_loop`` of
-  ``step`` with the accumulator updates of docs/model.md §5–7), which takes any leading
-  batch axis;
-* adaptive steppers (RKC2, :mod:`jamshear.dynamics.rkc`) provide ``advance`` for one
-  sample themselves (each sample takes its own steps to the same phase target).
+  pairs of one sample; :func:`fixed_step` wraps one into ``advance`` (a
+  ``lax.fori_loop`` of ``step`` with the accumulator updates of docs/model.md §5–7);
+* adaptive steppers (RKC2, :mod:`jamshear.dynamics.rkc`) provide ``advance`` themselves
+  (each sample takes its own steps to the same phase target).
 
-How the batch is laid out is decided here and only here: the whole batch one step at
-a time (``order="steps"``; inside the pair pass the samples are a ``lax.map`` on CPU or
-one flat system with offset indices elsewhere, :func:`jamshear.energy.
-pair_pass_complex`), or each sample through the whole chunk in turn (``"samples"``,
-``lax.map`` around the step loop: measured faster on one-thread CPU devices, see
-:func:`make_chunk`). Samples never interact (per-sample list rebuilds), so both orders
-give the same numbers. Over several devices the sample axis is split with
+How the batch is laid out is decided here and only here (with the mechanisms of
+:mod:`jamshear.batching`): the whole batch one step at a time (``order="steps"``:
+``jax.vmap`` of ``advance``, fixed steps only; inside it a list rebuild stays a branch
+of the samples that need it, :func:`jamshear.batching.cond`, and the pair pass runs its
+samples as a ``lax.map`` on CPU or as one flat system with offset indices elsewhere,
+:func:`jamshear.batching.per_sample`), or each sample through the whole chunk in turn
+(``"samples"``, ``lax.map`` of ``advance``: measured faster on one-thread CPU devices,
+see :func:`make_chunk`). Samples never interact (per-sample list rebuilds), so both
+orders give the same numbers. Over several devices the sample axis is split with
 ``jax.shard_map`` (:func:`shard_over_batch`); the flags are reduced over the devices.
 """
 
@@ -70,17 +72,18 @@ class ChunkStepper(NamedTuple):
 
     ``init(s0 (S, N, 2), system) -> state`` builds the state of a batch at step 0 (fields
     ``s``, ``pairs``, ``step`` and the stepper's own); ``advance(state, acc, system,
-    nsteps, measure) -> (state, acc, fault)`` moves it ``nsteps`` grid steps of Δt_eff
-    ahead (``measure``: also add to the measured-cycle sums of
+    nsteps, measure) -> (state, acc, fault)`` moves **one sample** (fields without the
+    batch axis; ``state.step`` is the batch's shared scalar) ``nsteps`` grid steps of
+    Δt_eff ahead (``measure``: also add to the measured-cycle sums of
     :class:`~jamshear.accumulate.Accumulators`; ``fault``: a bool, true when the stepper
-    gave up, e.g. a collapsed adaptive step). ``per_sample``: ``advance`` takes one
-    sample without a batch axis (and its ``state.step`` is the batch's shared scalar);
-    otherwise it takes any leading batch axis.
+    gave up, e.g. a collapsed adaptive step). ``adaptive``: each sample takes its own
+    steps (always run sample by sample); otherwise ``advance`` may also be vmapped
+    (``order="steps"``).
     """
 
     init: Callable
     advance: Callable
-    per_sample: bool
+    adaptive: bool
 
 
 def stepper_factory(name: str):
@@ -99,8 +102,25 @@ def stepper_for(config):
     return stepper_factory(config.dynamics)
 
 
+def batch_step(stepper):
+    """A fixed-step stepper's ``step`` (one sample) over a batch: ``step(state, system,
+    per_pair=()) -> (state, aux, per_pair)`` with a leading sample axis on every field
+    but ``state.step`` (``jax.vmap``, :func:`jamshear.batching.vmap_samples`)."""
+
+    def step(state, system, per_pair=()):
+        def one(tree):
+            st, sy, pp = tree
+            new, aux, pp = stepper.step(st, sy, pp)
+            return (new,), (aux, pp)
+
+        (new,), (aux, per_pair) = batching.vmap_samples(one, (state, system, tuple(per_pair)))
+        return new, aux, per_pair
+
+    return step
+
+
 def fixed_step(stepper, n_step: int) -> ChunkStepper:
-    """:class:`ChunkStepper` of a fixed-step ``(init, step)`` pair.
+    """:class:`ChunkStepper` of a fixed-step ``(init, step)`` pair (``step`` of one sample).
 
     Each step n adds, at the phase ``θ_n`` before the step (docs/model.md §5–7), ``σ_n sin
     kθ_n``, ``σ_n cos kθ_n`` and the step's energy flow; with ``measure`` also the
@@ -147,16 +167,17 @@ def chunk_stepper(n_step: int, dt_eff: float, lp: ListParams, config) -> ChunkSt
 _fixed_step_cached = functools.lru_cache(maxsize=16)(fixed_step)
 
 
-def map_samples(advance, state, acc, system: System, nsteps, measure, keep_axis: bool):
-    """``advance`` applied to each sample in turn (:func:`jamshear.batching.map_samples`);
-    ``keep_axis``: each sample is passed with a batch axis of length 1 (fixed-step
-    steppers)."""
+def over_samples(advance, state, acc, system: System, nsteps, measure, order: str):
+    """``advance`` (one sample) over the batch: each sample in turn (``"samples"``,
+    :func:`jamshear.batching.map_samples`) or all together (``"steps"``,
+    :func:`jamshear.batching.vmap_samples`). Returns ``(state, acc, fault (S,))``."""
     def one(tree):
         st, ac, sy = tree
         st, ac, fault = advance(st, ac, sy, nsteps, measure)
         return (st, ac), fault
 
-    (state, acc), fault = batching.map_samples(one, (state, acc, system), keep_axis)
+    over = batching.map_samples if order == "samples" else batching.vmap_samples
+    (state, acc), fault = over(one, (state, acc, system))
     return state, acc, fault
 
 
@@ -165,14 +186,9 @@ def _chunk_fn(cs: ChunkStepper, order: str, mesh, measure):
     finite, overflow)``."""
 
     def chunk(state, acc, system: System, nsteps, measure_=measure):
-        if cs.per_sample or (order == "samples" and state.s.shape[0] > 1):
-            state, acc, fault = map_samples(cs.advance, state, acc, system, nsteps, measure_,
-                                            keep_axis=not cs.per_sample)
-        else:
-            state, acc, fault = cs.advance(state, acc, system, nsteps, measure_)
-        finite = jnp.all(jnp.isfinite(state.s))
-        if cs.per_sample:
-            finite = finite & ~jnp.any(fault)
+        state, acc, fault = over_samples(cs.advance, state, acc, system, nsteps, measure_,
+                                         "samples" if cs.adaptive else order)
+        finite = jnp.all(jnp.isfinite(state.s)) & ~jnp.any(fault)
         overflow = jnp.any(state.pairs.overflow)
         if mesh is not None:  # flags are global over the shards
             finite = jax.lax.pmin(finite.astype(jnp.int32), "batch") > 0
@@ -220,7 +236,7 @@ def make_chunk(n_step: int, dt_eff: float, lp: ListParams, config, measure: bool
         order = batching.default_order(mesh)
     if order not in ORDERS:
         raise ParameterError(f"order={order!r} is not one of {list(ORDERS)}")
-    if cs.per_sample and mesh is None:
+    if cs.adaptive and mesh is None:
         f = _jit_measure_traced(cs)
         return lambda state, acc, system, nsteps: f(state, acc, system, nsteps,
                                                     jnp.asarray(measure))
@@ -306,10 +322,10 @@ def make_observe(n_step: int, dt_eff: float, lp: ListParams, config):
     """σ, contacts and energy flow at the current state, as the next step measures them
     (host bookkeeping outside the loop; the stepped state is discarded). Returns a jitted
     ``observe(state, system) -> (sigma (S,), contact (S, P), pairs, diag (S, 3))``."""
-    stepper = stepper_factory(config.dynamics)(n_step, dt_eff, lp, config)
+    step = batch_step(stepper_factory(config.dynamics)(n_step, dt_eff, lp, config))
 
     def observe(state, system):
-        new, aux, _ = stepper.step(state, system, ())
+        new, aux, _ = step(state, system, ())
         return aux.sigma, aux.contact, new.pairs, aux.diag
 
     return jax.jit(observe)

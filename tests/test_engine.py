@@ -53,6 +53,30 @@ def test_sample_and_step_orders_give_the_same_numbers(batch, measure):
                                    rtol=1e-12, atol=1e-15)
 
 
+@pytest.mark.slow  # two chunk compilations (~30 s on the loaded 2-core machine)
+def test_step_order_with_the_flat_pair_pass_equals_sample_order(batch, monkeypatch):
+    """The engine's step order is a vmap of the one-sample stepper; off CPU its pair pass
+    runs the batch as one flat system (batching.per_sample's rule). Forced here on CPU, it
+    must give the sample order's numbers (each sample alone, no vmap)."""
+    from jamshear import batching
+    a = _chunk(batch, True, "samples")
+    EN._jit_chunk.cache_clear()
+    offsets = batching.offset_indices
+    flat_calls = []
+    monkeypatch.setattr(batching, "default_mode", lambda platform=None: "flat")
+    monkeypatch.setattr(batching, "offset_indices",
+                        lambda *a_: flat_calls.append(1) or offsets(*a_))
+    try:
+        b = _chunk(batch, True, "steps")
+    finally:
+        EN._jit_chunk.cache_clear()  # the flat program must not serve later tests
+    assert flat_calls  # the flat pair pass was traced
+    assert bool(a[2]) and bool(b[2])
+    for x, y in zip(jax.tree.leaves(a[:2]), jax.tree.leaves(b[:2])):
+        np.testing.assert_allclose(np.asarray(x, float), np.asarray(y, float),
+                                   rtol=1e-12, atol=1e-15)
+
+
 @pytest.mark.slow  # a chunk and a step compilation (~25 s on the loaded 2-core machine)
 def test_chunk_equals_a_python_loop_over_the_step(batch):
     """The jitted chunk's stress sums against a host loop over the bare ``step`` with
@@ -61,19 +85,23 @@ def test_chunk_equals_a_python_loop_over_the_step(batch):
     nsteps = 25
     out = _chunk(batch, False, "steps", nsteps)
     stepper = overdamped(N_STEP, DT, lp)
-    step = jax.jit(stepper.step)
-    state = stepper.init(s, system)
+    step = jax.jit(stepper.step)  # one sample: the host loop runs the samples in turn
     k = np.arange(1, cfg.K + 1)
     want_sin = np.zeros((B, cfg.K))
     want_cos = np.zeros((B, cfg.K))
-    for n in range(nsteps):
-        state, aux, _ = step(state, system, ())
-        theta = 2 * np.pi * (n % N_STEP) / N_STEP
-        want_sin += np.asarray(aux.sigma)[:, None] * np.sin(k * theta)
-        want_cos += np.asarray(aux.sigma)[:, None] * np.cos(k * theta)
+    want_s = []
+    for b in range(B):
+        sys_b = jax.tree.map(lambda x: x[b], system)
+        state = stepper.init(s[b], sys_b)
+        for n in range(nsteps):
+            state, aux, _ = step(state, sys_b, ())
+            theta = 2 * np.pi * (n % N_STEP) / N_STEP
+            want_sin[b] += float(aux.sigma) * np.sin(k * theta)
+            want_cos[b] += float(aux.sigma) * np.cos(k * theta)
+        want_s.append(np.asarray(state.s))
     np.testing.assert_allclose(out[1].sum_sin, want_sin, rtol=1e-12, atol=1e-17)
     np.testing.assert_allclose(out[1].sum_cos, want_cos, rtol=1e-12, atol=1e-17)
-    np.testing.assert_allclose(out[0].s, np.asarray(state.s), rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(out[0].s, np.stack(want_s), rtol=1e-13, atol=1e-15)
     assert int(out[0].step) == nsteps
 
 

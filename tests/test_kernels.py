@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from jamshear import energy as E
+from jamshear import engine as EN
 from jamshear import pairs as P
 from jamshear.dynamics import overdamped as OD
 from tolerances import ROUNDOFF_REL
@@ -117,8 +118,8 @@ def test_stepper_with_kernel_matches_plain_stepper(monkeypatch):
 
         def body(_, c):
             state, rebuilt, sig = c
-            state, aux, _ = st.step(state, system)
-            return state, rebuilt + aux.rebuilt, sig + aux.sigma
+            state, aux, _ = EN.batch_step(st)(state, system)
+            return state, rebuilt + jnp.any(aux.rebuilt), sig + aux.sigma
 
         return jax.jit(lambda x: jax.lax.fori_loop(0, 30, body, (x, 0, jnp.zeros(nb))))(state)
 

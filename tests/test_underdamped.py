@@ -19,6 +19,7 @@ from jamshear import pairs as P
 from jamshear import oscillatory as R
 from jamshear.dynamics import underdamped as U
 from jamshear.dynamics.overdamped import ListParams, System
+from jamshear.engine import batch_step
 from jamshear.io import Packings
 from jamshear.protocol import oscillation
 from tolerances import POSITION_ABS, ROUNDOFF_ABS
@@ -132,7 +133,7 @@ def _collide(dt, eta=1.0, v=0.1):
     st = U.underdamped(1000, dt, ListParams(1.0, 0.5, 8), eta=eta)
     state = st.init(s, system, p=jnp.array([[[v, 0.0], [-v, 0.0]]]))
     n = int(round((gap / (2 * v) + math.pi + 3) / dt))
-    state = jax.lax.fori_loop(0, n, lambda i, c: st.step(c, system)[0], state)
+    state = jax.lax.fori_loop(0, n, lambda i, c: batch_step(st)(c, system)[0], state)
     assert not bool(jnp.any(E.contact_mask(state.s, state.pairs, system.L, 0.0)))
     p = state.p[0]
     return float(-(p[0, 0] - p[1, 0]) / (2 * v))
@@ -153,7 +154,7 @@ def test_leapfrog_time_reversible(packing32):
     st = U.underdamped(1000, dt, _lp(pk), eta=0.0)
     p0 = 1e-2 * jax.random.normal(jax.random.PRNGKey(3), s0.shape)
     state = st.init(s0, system, p=p0)
-    run_n = jax.jit(lambda c: jax.lax.fori_loop(0, n, lambda i, x: st.step(x, system)[0], c))
+    run_n = jax.jit(lambda c: jax.lax.fori_loop(0, n, lambda i, x: batch_step(st)(x, system)[0], c))
     fwd = run_n(state)
     assert float(jnp.max(jnp.abs(fwd.s - s0))) * pk.box_size[0] > 1e-2  # it moved
     # reversal of kick–drift leapfrog: p_{n−½} → −p_{n+½} = −(p_{n−½} + Δt F_n)
@@ -173,7 +174,7 @@ def test_energy_conserved_to_second_order(packing32):
 
         def body(c, _):
             u = E.energy(c.s, c.pairs, system.L, 0.0)
-            c, aux, _ = st.step(c, system)
+            c, aux, _ = batch_step(st)(c, system)
             return c, u + aux.diag[:, 2]
 
         _, H = jax.lax.scan(body, st.init(s0, system, p=p0), None, length=int(10 / dt))
@@ -268,14 +269,14 @@ def _cycle_balance(pk, g0, omega, dt):
     pairs0 = state.pairs
 
     def body(c, _):
-        c, aux, _ = st.step(c, system)
+        c, aux, _ = batch_step(st)(c, system)
         return c, aux.diag
 
     state, diag = jax.lax.scan(body, state, None, length=n)
     W, D = (float(jnp.sum(diag[:, 0, i])) for i in (0, 1))
     dU = float((E.energy(state.s, state.pairs, system.L, 0.0)
                 - E.energy(_s0(pk), pairs0, system.L, 0.0))[0])
-    K1 = float(st.step(state, system)[1].diag[0, 2])  # K at the cycle end; K_0 = 0
+    K1 = float(batch_step(st)(state, system)[1].diag[0, 2])  # K at the cycle end; K_0 = 0
     return W, W - D - dU - K1
 
 

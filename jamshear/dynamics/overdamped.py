@@ -18,6 +18,7 @@ from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jamshear import batching
 from jamshear import energy as E
@@ -52,24 +53,32 @@ class ListParams(NamedTuple):
 
 
 class OverdampedState(NamedTuple):
-    s: Array  # (B, N, 2) fractional coordinates, unwrapped
+    """One sample's state (a batch: a leading axis B on every field but ``step``)."""
+
+    s: Array  # (N, 2) fractional coordinates, unwrapped
     pairs: P.PairList  # half pair list built at (pairs.s_ref, pairs.gamma_ref)
-    step: Array  # () int64, global step count n (θ_n = 2π (n mod n_step)/n_step)
+    step: Array  # () int64, global step count n (θ_n = 2π (n mod n_step)/n_step), shared
 
 
 class StepAux(NamedTuple):
-    """What one step measured at the state *before* it (time t_n)."""
+    """What one step of one sample measured at the state *before* it (time t_n); over a
+    batch every field has a leading axis B."""
 
-    sigma: Array  # (B,) shear stress σ(θ_n), Eq. 6 [k]
-    contact: Array  # (B, P) bool, pairs in contact at t_n
+    sigma: Array  # () shear stress σ(θ_n), Eq. 6 [k]
+    contact: Array  # (P,) bool, pairs in contact at t_n
     rebuilt: Array  # () bool, the pair list was rebuilt at this step
-    diag: Array  # (B, 3) energy flow of the step: (work by the strain σL²Δγ,
+    diag: Array  # (3,) energy flow of the step: (work by the strain σL²Δγ,
     #              dissipated energy, kinetic energy at t_n) [k d0²]
-    pair_sigma: Array | None = None  # (B, P) per-pair stress σ_p at t_n (Σ_p σ_p = σ),
+    pair_sigma: Array | None = None  # (P,) per-pair stress σ_p at t_n (Σ_p σ_p = σ),
     #              where the dynamics computes it on the way (None: not provided)
 
 
 class Stepper(NamedTuple):
+    """A fixed-step stepper: ``init(s, system, step=0) -> state`` (one sample ``s (N, 2)``,
+    or a batch ``(B, N, 2)``: the list builder maps over samples) and ``step(state,
+    system, per_pair=()) -> (state, StepAux, per_pair)`` of **one sample** (no batch
+    axis; the engine runs it over a batch, :func:`jamshear.engine.batch_step`)."""
+
     init: Callable[..., OverdampedState]
     step: Callable[..., tuple]
 
@@ -79,42 +88,54 @@ class Stepper(NamedTuple):
 pair_pass = E.pair_pass
 
 
+def _build_branch(lp: ListParams):
+    def build(ops):
+        old, extra, s, diameters, L, gamma = ops
+        new = lp.build(s, diameters, L, gamma)
+        new = new._replace(overflow=new.overflow | old.overflow)
+        n = s.shape[-2]
+        return new, tuple(P.carry_over(old, new, v, n, fill=jnp.zeros((), v.dtype))
+                          for v in extra)
+    return build
+
+
+def rebuild_if_needed(pairs: P.PairList, s, diameters, L, gamma, lp: ListParams,
+                      per_pair=()):
+    """One sample (``s (N, 2)``, pairs ``(P,)``, scalars ``L, γ``): the pair list rebuilt
+    at ``s`` when it fails the shear-aware bound (:func:`jamshear.pairs.needs_rebuild`);
+    per-pair arrays in ``per_pair`` follow their pairs (:func:`jamshear.pairs.carry_over`).
+
+    The branch is :func:`jamshear.batching.cond`: over a batch (the engine's ``vmap``)
+    only the samples that need a build pay for it (a dense build costs ~5 ms at
+    N = 1000, ~150 steps, and in a batch of plastic samples some sample needs one every
+    few hundred steps), and a sample's trajectory does not depend on which other samples
+    share its batch (or its device). Returns ``(pairs, per_pair, rebuilt)``.
+    """
+    need = P.needs_rebuild(pairs, s, L, gamma, lp.r_cut, lp.skin)
+    ops = (pairs, tuple(per_pair), s, diameters, jnp.asarray(L, s.dtype),
+           jnp.asarray(gamma, s.dtype))
+    pairs, per_pair = batching.cond(need, _build_branch(lp), lambda o: (o[0], o[1]), ops)
+    return pairs, per_pair, need
+
+
 def maybe_rebuild(pairs: P.PairList, s, system: System, gamma, lp: ListParams,
                   per_pair=()):
-    """Rebuild the list of every sample that fails the shear-aware bound; per-pair arrays
-    in ``per_pair`` follow their pairs (:func:`jamshear.pairs.carry_over`).
-
-    The decision is per sample, so a sample's trajectory does not depend on which other
-    samples share its batch (or its device), and only the samples that need it pay for a
-    build (a ``lax.cond`` per sample inside a ``lax.map``; a dense build costs ~5 ms at
-    N = 1000, ~150 steps, and in a batch of plastic samples some sample needs one every
-    few hundred steps). Returns ``(pairs, per_pair, rebuilt)``, ``rebuilt`` true when any
-    sample was rebuilt.
-    """
-    need = P.needs_rebuild(pairs, s, system.L, gamma, lp.r_cut, lp.skin)
-    n = s.shape[-2]
-    batch = need.shape
+    """:func:`rebuild_if_needed` over any leading batch axes of ``s (..., N, 2)`` (the
+    minimisers of :mod:`jamshear.aqs`; ``system`` and ``γ`` broadcast to them). Returns
+    ``(pairs, per_pair, rebuilt)``, ``rebuilt`` true when any sample was rebuilt."""
+    batch = s.shape[:-2]
     diameters = jnp.broadcast_to(system.diameters, s.shape[:-1])
     L = jnp.broadcast_to(jnp.asarray(system.L, s.dtype), batch)
     gamma = jnp.broadcast_to(jnp.asarray(gamma, s.dtype), batch)
-
-    def build(args):
-        old, extra, s1, d1, L1, g1 = args
-        new = lp.build(s1, d1, L1, g1)
-        new = new._replace(overflow=new.overflow | old.overflow)
-        return new, tuple(P.carry_over(old, new, v, n, fill=jnp.zeros((), v.dtype))
-                          for v in extra)
-
-    def one(args):
-        return jax.lax.cond(args[0], build, lambda a: (a[0], a[1]), args[1:])
-
-    def rebuild(args):
-        return batching.map_over_batch(one, args, batch)
-
-    any_need = jnp.any(need)
-    args = (need, pairs, tuple(per_pair), s, diameters, L, gamma)
-    pairs, per_pair = jax.lax.cond(any_need, rebuild, lambda a: (a[1], a[2]), args)
-    return pairs, per_pair, any_need
+    if not batch:
+        return rebuild_if_needed(pairs, s, diameters, L, gamma, lp, per_pair)
+    nb = int(np.prod(batch))
+    args = jax.tree.map(lambda x: x.reshape((nb,) + x.shape[len(batch):]),
+                        (pairs, tuple(per_pair), s, diameters, L, gamma))
+    out = jax.vmap(lambda p, e, s1, d, L1, g: rebuild_if_needed(p, s1, d, L1, g, lp, e))(
+        *args)
+    pairs, per_pair, need = jax.tree.map(lambda x: x.reshape(batch + x.shape[1:]), out)
+    return pairs, per_pair, jnp.any(need)
 
 
 def overdamped(n_step: int, dt_eff: float, lp: ListParams) -> Stepper:
@@ -122,6 +143,7 @@ def overdamped(n_step: int, dt_eff: float, lp: ListParams) -> Stepper:
 
     Args:
       n_step: steps per cycle; dt_eff: time step [τ0]; lp: pair-list parameters.
+    Returns :class:`Stepper` (``step`` of one sample).
     """
 
     def init(s, system: System, step=0) -> OverdampedState:
@@ -132,8 +154,8 @@ def overdamped(n_step: int, dt_eff: float, lp: ListParams) -> Stepper:
 
     def step(state: OverdampedState, system: System, per_pair=()):
         gamma = PR.strain(state.step, n_step, system.gamma0)
-        pairs, per_pair, rebuilt = maybe_rebuild(state.pairs, state.s, system, gamma, lp,
-                                                 per_pair)
+        pairs, per_pair, rebuilt = rebuild_if_needed(state.pairs, state.s, system.diameters,
+                                                     system.L, gamma, lp, per_pair)
         fz, sigma, contact, pair_sigma = E.pair_pass_complex(state.s, pairs, system.L,
                                                              gamma, system.k)
         force = jnp.stack([fz.real, fz.imag], axis=-1)

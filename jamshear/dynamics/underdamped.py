@@ -50,16 +50,19 @@ from jamshear import energy as E
 from jamshear import pairs as P
 from jamshear import protocol as PR
 from jamshear.checks import check_range
-from jamshear.dynamics.overdamped import ListParams, StepAux, Stepper, System, maybe_rebuild
+from jamshear.dynamics.overdamped import (ListParams, StepAux, Stepper, System,
+                                          rebuild_if_needed)
 
 Array = jnp.ndarray
 
 
 class UnderdampedState(NamedTuple):
-    s: Array  # (B, N, 2) fractional coordinates at t_n, unwrapped
+    """One sample's state (a batch: a leading axis B on every field but ``step``)."""
+
+    s: Array  # (N, 2) fractional coordinates at t_n, unwrapped
     pairs: P.PairList  # half pair list
-    step: Array  # () int64, global step count n
-    p: Array  # (B, N, 2) peculiar momenta p_{n−½} (lab frame) [m d0/t0]
+    step: Array  # () int64, global step count n, shared
+    p: Array  # (N, 2) peculiar momenta p_{n−½} (lab frame) [m d0/t0]
 
 
 class KickDrift(NamedTuple):
@@ -173,8 +176,8 @@ def underdamped(n_step: int, dt_eff: float, lp: ListParams, mass: float = 1.0,
         gamma = PR.strain(state.step, n_step, g0)
         gamma_dot = PR.strain_rate(state.step, n_step, g0, omega)
         gamma_mid = PR.strain(state.step, n_step, g0, half=True)
-        pairs, per_pair, rebuilt = maybe_rebuild(state.pairs, state.s, system, gamma, lp,
-                                                 per_pair)
+        pairs, per_pair, rebuilt = rebuild_if_needed(state.pairs, state.s, system.diameters,
+                                                     system.L, gamma, lp, per_pair)
         eta_s = jnp.sqrt(mass * system.k) if eta is None else eta
         out = kick_drift(state.s, state.p, pairs, system.L, system.k, gamma, gamma_dot,
                          gamma_mid, dt_eff, mass, eta_s, predict)
