@@ -66,8 +66,12 @@ the shear-aware test of :func:`jamshear.pairs.needs_rebuild`); every stage state
 ``Y_j`` is checked against the full skin, and a step that left it is rejected and
 halved, so every force evaluation sees every pair within its contact distance.
 
-Branches: the per-step branches (list rebuild, ρ probe, measured-cycle sums) take and
-return only the arrays they change; the accepted step's stress sums, state and FSAL
+Branches: the list rebuild is not a per-step branch but the body of an outer loop, whose
+inner loop runs the steps up to the next step that ends beyond half the skin (the
+steps then carry the list unchanged; as a per-step branch its outputs, the list, the
+evaluation and the per-pair sums, were copied at every step: 3 % of the wall time at
+N = 1000, ω = 1e-4, the same bits). The per-step branches (ρ probe, measured-cycle sums)
+take and return only the arrays they change; the accepted step's stress sums, state and FSAL
 evaluation are computed every step and kept with a select (they are small), rather than
 an accept/reject branch carrying the whole state (suspected of copying it; measured, the
 two forms cost the same within the noise of a loaded machine). A stage's scalars
@@ -401,16 +405,21 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
             s_p: Array
             u_p: Array
             have_p: Array  # False at a chunk start: the first step is a trapezoid
+            need: Array  # the list fails half the skin at st.s: rebuild before the next step
 
         ev0 = evaluate(st.s, st.pairs, sys1, gamma_at(u0))
         c0 = C(st._replace(nfev=st.nfev + 1), jnp.zeros((), st.s.dtype), ev0,
                jnp.ones((), st.s.dtype), st.h, acc, jnp.asarray(nsteps <= 0),
                jnp.asarray(False), jnp.asarray(False), jnp.zeros_like(ev0.sigma),
                jnp.zeros_like(ev0.f2), jnp.zeros_like(ev0.psig),
-               jnp.zeros_like(ev0.delta), st.s, u0, jnp.asarray(False))
+               jnp.zeros_like(ev0.delta), st.s, u0, jnp.asarray(False),
+               P.needs_rebuild(st.pairs, st.s, sys1.L, ev0.gamma, lp.r_cut, 0.5 * lp.skin))
 
         def cond(c):
             return ~(c.done | c.fault | c.st.pairs.overflow)
+
+        def cond_steps(c):  # the steps between two rebuilds
+            return cond(c) & ~c.need
 
         def rebuild(ops):
             """A list valid to half the skin at the step start (per-pair sums follow
@@ -432,10 +441,12 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
             rho = jnp.maximum(RHO_SAFETY * rho_scale * lam, 1e-6)
             return jnp.where(grow, jnp.maximum(rho, rho_old), rho), v
 
-        def body(c):
-            st = c.st
-            need = P.needs_rebuild(st.pairs, st.s, sys1.L, c.ev.gamma, lp.r_cut,
-                                   0.5 * lp.skin)
+        def rebuild_then_steps(c):
+            """The list rebuilt where a step ended beyond half the skin, then the steps
+            up to the next such end (or the chunk's end): the steps' loop carries the
+            list unchanged instead of taking it from a per-step branch (whose outputs
+            XLA copied at every step: the list, the evaluation, the per-pair sums)."""
+            st, need = c.st, c.need
             per = tuple(getattr(c.acc, f) for f in A.PER_PAIR) + (c.psig_p, c.delta_p)
             pairs, ev, per = jax.lax.cond(need, rebuild, lambda o: o[1:],
                                           (st.s, st.pairs, c.ev, per))
@@ -443,6 +454,12 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
             st = st._replace(pairs=pairs, nfev=st.nfev + need.astype(st.nfev.dtype),
                              since=jnp.where(need, RHO_EVERY, st.since))
             acc = c.acc._replace(**dict(zip(A.PER_PAIR, per)))
+            c = c._replace(st=st, ev=ev, acc=acc, psig_p=psig_p, delta_p=delta_p,
+                           need=jnp.asarray(False))
+            return jax.lax.while_loop(cond_steps, body, c)
+
+        def body(c):
+            st, ev, acc, psig_p, delta_p = c.st, c.ev, c.acc, c.psig_p, c.delta_p
             rem = T - c.tau
             u_a = u_at(c.tau)
             h1 = jnp.minimum(st.h, cap_num / st.rho)
@@ -626,14 +643,17 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
                 nfev=st.nfev + ns + jnp.where(do_probe, iters, 0),
                 accepted=st.accepted + accept, rejected=st.rejected + ~accept,
                 max_stages=jnp.where(accept, jnp.maximum(st.max_stages, ns), st.max_stages))
+            # the next step starts with a list valid to half the skin
+            need = P.needs_rebuild(st.pairs, s_new, sys1.L, ev.gamma, lp.r_cut,
+                                   0.5 * lp.skin)
             return c._replace(st=st, tau=jnp.where(accept, tau_b, c.tau), ev=ev,
                               err_prev=jnp.where(accept, jnp.maximum(err, 1e-10),
                                                  c.err_prev),
                               h_prev=jnp.where(accept, h, c.h_prev), acc=acc,
                               done=accept & last, fault=c.fault | fault,
-                              rejected=~accept, **prev)
+                              rejected=~accept, need=need, **prev)
 
-        c = jax.lax.while_loop(cond, body, c0)
+        c = jax.lax.while_loop(cond, rebuild_then_steps, c0)
         out = c.st._replace(step=st.step + nsteps)
         return out, c.acc, c.fault
 
