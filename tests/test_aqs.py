@@ -15,6 +15,7 @@ from jamshear import energy as E
 from jamshear import pairs as P
 from jamshear.checks import ParameterError
 from jamshear.io import Packings
+from tolerances import ROUNDOFF_ABS, ROUNDOFF_REL
 
 FTOL = 1e-12
 
@@ -73,7 +74,7 @@ def test_states_are_minima_and_sigma_path_consistent(small):
             fmax = float(jnp.max(jnp.abs(E.forces(s, pl, L, g))))
             assert fmax <= FTOL * (1 + 1e-6)
             np.testing.assert_allclose(float(E.shear_stress(s, pl, L, g)),
-                                       d["aqs/sigma"][b, m], rtol=1e-12)
+                                       d["aqs/sigma"][b, m], rtol=ROUNDOFF_REL)
         sig = d["aqs/sigma"][b]
         amp = np.ptp(sig)
         for m in range(1, M // 2):
@@ -86,7 +87,7 @@ def test_batched_equals_single(small, reference_packing):
     _, res = small
     one = aqs.run_aqs(_packings(reference_packing, 1), 1e-4, 1, steps_per_cycle=16, ftol=FTOL)
     np.testing.assert_allclose(one.data["aqs/sigma"][0], res.data["aqs/sigma"][1],
-                               rtol=0, atol=1e-12)
+                               rtol=0, atol=ROUNDOFF_ABS)
 
 
 def test_loss_modulus_vanishes_without_hysteresis(small):

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from jamshear import batching
+from tolerances import EXACT_REL, FEW_OPS_REL
 
 
 def _one(args):
@@ -30,8 +31,8 @@ def test_map_over_batch_equals_a_loop(batch):
             for b in range(int(np.prod(batch)))]
     want0 = np.array([np.bincount(i, weights=xx * cc, minlength=5) for xx, i, cc in flat])
     want1 = np.array([xx.sum() + cc for xx, _, cc in flat])
-    np.testing.assert_allclose(np.asarray(got[0]).reshape(-1, 5), want0, rtol=1e-14)
-    np.testing.assert_allclose(np.asarray(got[1]).reshape(-1), want1, rtol=1e-14)
+    np.testing.assert_allclose(np.asarray(got[0]).reshape(-1, 5), want0, rtol=FEW_OPS_REL)
+    np.testing.assert_allclose(np.asarray(got[1]).reshape(-1), want1, rtol=FEW_OPS_REL)
 
 
 def test_offset_indices_make_one_flat_system():
@@ -45,7 +46,7 @@ def test_offset_indices_make_one_flat_system():
     assert int(flat.min()) >= 0 and int(flat.max()) < B * n
     out = jnp.zeros(B * n).at[flat].add(jnp.asarray(v).reshape(-1)).reshape(B, n)
     want = np.array([np.bincount(idx[b], weights=v[b], minlength=n) for b in range(B)])
-    np.testing.assert_allclose(np.asarray(out), want, rtol=1e-14)
+    np.testing.assert_allclose(np.asarray(out), want, rtol=FEW_OPS_REL)
 
 
 @pytest.mark.parametrize("over", ["map_samples", "vmap_samples"])
@@ -89,12 +90,12 @@ def test_cond_over_a_batch_equals_per_sample_conds(pred):
                            in_axes=(0, 0)))(p, x)
     for b in range(3):
         want = jax.lax.cond(p[b], _grow, _keep, (x[b], c))
-        np.testing.assert_allclose(np.asarray(got[0][b]), np.asarray(want[0]), rtol=1e-15)
+        np.testing.assert_allclose(np.asarray(got[0][b]), np.asarray(want[0]), rtol=EXACT_REL)
     assert got[1].shape == (3,)
     # an unbatched predicate: one branch for the whole batch
     got = jax.vmap(lambda x1: batching.cond(p[0], _grow, _keep, (x1, c)))(x)
     np.testing.assert_allclose(np.asarray(got[0]),
-                               np.asarray(x * c + 1.0 if pred[0] else x), rtol=1e-15)
+                               np.asarray(x * c + 1.0 if pred[0] else x), rtol=EXACT_REL)
 
 
 def test_cond_stays_a_branch_under_vmap():
@@ -136,8 +137,8 @@ def test_per_sample_rule_equals_a_loop_in_both_modes(mode, B):
     got = jax.jit(jax.vmap(f, in_axes=(0, 0, None)))(x, idx, c)
     for b in range(B):
         want = _scatter_one(x[b], idx[b], c)
-        np.testing.assert_allclose(np.asarray(got[0][b]), np.asarray(want[0]), rtol=1e-14)
-        np.testing.assert_allclose(float(got[1][b]), float(want[1]), rtol=1e-14)
+        np.testing.assert_allclose(np.asarray(got[0][b]), np.asarray(want[0]), rtol=FEW_OPS_REL)
+        np.testing.assert_allclose(float(got[1][b]), float(want[1]), rtol=FEW_OPS_REL)
     one = [jax.jit(g).lower(x[0], idx[0], c).as_text() for g in (f, _scatter_one)]
     strip = [re.sub(r"loc\([^)]*\)|#loc\d*|@jit_\w+", "", s) for s in one]
     assert strip[0] == strip[1]

@@ -13,6 +13,7 @@ from jamshear import engine as EN
 from jamshear import oscillatory as O
 from jamshear import protocol as PR
 from jamshear.dynamics.overdamped import ListParams, System, overdamped
+from tolerances import BATCHED_ABS, BATCHED_REL, EXACT_REL, FEW_OPS_REL, ROUNDOFF_REL
 
 N, B, N_STEP, DT = 32, 3, 40, 0.05
 
@@ -50,7 +51,7 @@ def test_sample_and_step_orders_give_the_same_numbers(batch, measure):
     assert bool(a[2]) and bool(b[2]) and not bool(a[3]) and not bool(b[3])
     for x, y in zip(jax.tree.leaves(a[:2]), jax.tree.leaves(b[:2])):
         np.testing.assert_allclose(np.asarray(x, float), np.asarray(y, float),
-                                   rtol=1e-12, atol=1e-15)
+                                   rtol=ROUNDOFF_REL, atol=1e-15)
 
 
 @pytest.mark.slow  # two chunk compilations (~30 s on the loaded 2-core machine)
@@ -74,7 +75,7 @@ def test_step_order_with_the_flat_pair_pass_equals_sample_order(batch, monkeypat
     assert bool(a[2]) and bool(b[2])
     for x, y in zip(jax.tree.leaves(a[:2]), jax.tree.leaves(b[:2])):
         np.testing.assert_allclose(np.asarray(x, float), np.asarray(y, float),
-                                   rtol=1e-12, atol=1e-15)
+                                   rtol=ROUNDOFF_REL, atol=1e-15)
 
 
 @pytest.mark.slow  # a chunk and a step compilation (~25 s on the loaded 2-core machine)
@@ -99,9 +100,9 @@ def test_chunk_equals_a_python_loop_over_the_step(batch):
             want_sin[b] += float(aux.sigma) * np.sin(k * theta)
             want_cos[b] += float(aux.sigma) * np.cos(k * theta)
         want_s.append(np.asarray(state.s))
-    np.testing.assert_allclose(out[1].sum_sin, want_sin, rtol=1e-12, atol=1e-17)
-    np.testing.assert_allclose(out[1].sum_cos, want_cos, rtol=1e-12, atol=1e-17)
-    np.testing.assert_allclose(out[0].s, np.stack(want_s), rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(out[1].sum_sin, want_sin, rtol=ROUNDOFF_REL, atol=1e-17)
+    np.testing.assert_allclose(out[1].sum_cos, want_cos, rtol=ROUNDOFF_REL, atol=1e-17)
+    np.testing.assert_allclose(out[0].s, np.stack(want_s), rtol=BATCHED_REL, atol=1e-15)
     assert int(out[0].step) == nsteps
 
 
@@ -128,22 +129,22 @@ def test_stress_accumulator_finalizes_an_analytic_loop_to_its_moduli():
         acc1 = A.STRESS.update(acc1, sig, sk, ck, jnp.zeros(3))
         accb = A.STRESS.update(accb, jnp.stack([sig, 2 * sig]), sk, ck, jnp.zeros((2, 3)))
     G, Gl = A.STRESS.finalize(acc1, g0, N_STEP)
-    np.testing.assert_allclose(G, [Gp, 0, G3, 0], atol=1e-14)
-    np.testing.assert_allclose(Gl, [Gpp, 0, 0, 0], atol=1e-14)
+    np.testing.assert_allclose(G, [Gp, 0, G3, 0], atol=BATCHED_ABS)
+    np.testing.assert_allclose(Gl, [Gpp, 0, 0, 0], atol=BATCHED_ABS)
     Gb, _ = A.STRESS.finalize(accb, jnp.asarray([g0, g0]), N_STEP)
-    np.testing.assert_allclose(Gb, [[Gp, 0, G3, 0], [2 * Gp, 0, 2 * G3, 0]], atol=1e-14)
+    np.testing.assert_allclose(Gb, [[Gp, 0, G3, 0], [2 * Gp, 0, 2 * G3, 0]], atol=BATCHED_ABS)
 
 
 def test_strain_schedule_closes_every_cycle():
     """γ_n from the integer step count: exactly 0 at every cycle end, however long."""
     n = np.array([0, N_STEP, 7 * N_STEP, 10**9 * N_STEP])
     np.testing.assert_array_equal(np.asarray(PR.strain(n, N_STEP, 0.1)), 0.0)
-    np.testing.assert_allclose(PR.strain(N_STEP // 4, N_STEP, 0.1), 0.1, rtol=1e-15)
+    np.testing.assert_allclose(PR.strain(N_STEP // 4, N_STEP, 0.1), 0.1, rtol=EXACT_REL)
     np.testing.assert_allclose(PR.strain_increment(3, N_STEP, 0.1),
                                PR.strain(4, N_STEP, 0.1) - PR.strain(3, N_STEP, 0.1),
-                               rtol=1e-13)
+                               rtol=BATCHED_REL)
     np.testing.assert_allclose(PR.strain(5, N_STEP, 0.1, half=True),
-                               0.1 * np.sin(2 * np.pi * 5.5 / N_STEP), rtol=1e-14)
+                               0.1 * np.sin(2 * np.pi * 5.5 / N_STEP), rtol=FEW_OPS_REL)
 
 
 def test_chunk_boundaries_include_record_phases_and_the_cycle_end():

@@ -15,6 +15,7 @@ from jamshear import oscillatory as R
 from jamshear.checks import ParameterError
 from jamshear.dynamics import rkc
 from jamshear.io import Packings
+from tolerances import FEW_OPS_REL
 
 
 def _pk(ref, copies=1):
@@ -106,7 +107,7 @@ def test_three_point_quadrature_weights():
     periodic integrand over unequal steps, where the trapezoid's error made the G'_1
     floor of ~1.5e-8 at ω = 1e-5 (docs/integrators.md, "Quadrature")."""
     np.testing.assert_allclose([float(x) for x in rkc.three_point(0.3, 0.3)],
-                               np.array([-1, 8, 5]) / 12, rtol=1e-14)
+                               np.array([-1, 8, 5]) / 12, rtol=FEW_OPS_REL)
     np.testing.assert_allclose([float(x) for x in rkc.three_point(0.3, 0.1, False)],
                                [0, 0.5, 0.5])
     rng = np.random.default_rng(0)

@@ -10,6 +10,7 @@ from jamshear.analysis import fourier as F
 from jamshear.analysis import moduli as M
 from jamshear.checks import ParameterError
 from jamshear.io import Packings
+from tolerances import FEW_OPS_REL, ROUNDOFF_REL
 
 
 def _ref_packings(ref, copies=1):
@@ -37,7 +38,7 @@ def test_moduli_match_lammps_and_independent_euler(ref_run_5_cycles, reference_p
     ref = reference_packing["ref"]["gamma0_0.01_omega_1e-2_5_cycles"]
     d = ref_run_5_cycles.data
     assert ref_run_5_cycles.attrs["steps_per_cycle"] == ref["n_step"]
-    assert ref_run_5_cycles.attrs["dt_eff"] == pytest.approx(ref["dt_eff"], rel=1e-14)
+    assert ref_run_5_cycles.attrs["dt_eff"] == pytest.approx(ref["dt_eff"], rel=FEW_OPS_REL)
     scale = ref["euler_fractional_SPEC_section2"]["G_storage_n"][0]
     for code, tol in [("euler_fractional_SPEC_section2", 1e-6),
                       ("LAMMPS_2025_fix_brownian_rng_none_deform_wiggle_remap_x", 1e-5)]:
@@ -87,7 +88,7 @@ def test_analyze_reconstructed_loop_carries_the_modulus(ref_run_5_cycles, tmp_pa
 
 def test_schedule_identity(ref_run_5_cycles):
     a = ref_run_5_cycles.attrs
-    assert a["dt_eff"] * a["steps_per_cycle"] * a["omega"] == pytest.approx(2 * math.pi, rel=1e-14)
+    assert a["dt_eff"] * a["steps_per_cycle"] * a["omega"] == pytest.approx(2 * math.pi, rel=FEW_OPS_REL)
     assert a["dt_eff"] <= a["dt"]
 
 
@@ -150,7 +151,7 @@ def test_accumulators_equal_posthoc_integrals(reference_packing):
     d = R.run(pk, cfg, progress=False).data
     n = d["trajectory/sigma"].shape[1]
     assert n == R.oscillation(0.5, 0.05, 2).steps_per_cycle
-    np.testing.assert_allclose(np.diff(d["trajectory/theta"]), 2 * np.pi / n, rtol=1e-12)
+    np.testing.assert_allclose(np.diff(d["trajectory/theta"]), 2 * np.pi / n, rtol=ROUNDOFF_REL)
     Gn, Gppn = M.harmonics(d["trajectory/sigma"], 0.02, 5)
     np.testing.assert_allclose(d["G_storage_n"], Gn, rtol=1e-10, atol=1e-13)
     np.testing.assert_allclose(d["G_loss_n"], Gppn, rtol=1e-10, atol=1e-13)
