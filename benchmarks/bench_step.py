@@ -5,7 +5,9 @@ compiled (numba) loop of the identical step run in the same process (issue 3, "S
     python benchmarks/bench_step.py --quick     # N = 256, 1000 × B = 1, 8
     python benchmarks/bench_step.py --n 1000 --b 1 8 32 --devices 2
 
-What is timed: ``lax.fori_loop`` over ``steps`` calls of ``overdamped(...).step`` (pair
+What is timed: ``lax.fori_loop`` over ``steps`` calls of the one-sample
+``overdamped(...).step`` over the batch (``jamshear.engine.batch_step``, a ``vmap`` with
+the batch rules of ``jamshear.batching``; pair
 -list check and rebuild, pair pass, Euler update, energy flow), σ and the dissipation
 summed in the carry so nothing is dead code; float64; compile time (lower + compile)
 reported apart; ``--reps`` repetitions, each ended by ``block_until_ready``, with the
@@ -34,7 +36,7 @@ XLA's default thread pool the same runs were 1.3–2.5× slower in wall time on 
 ``--devices 2`` re-runs the B > 1 rows in a child process with
 ``--xla_force_host_platform_device_count=2``, the batch split over the two devices with
 ``jax.shard_map`` (each device runs the stepper on its half; the rebuild decision is
-then per device), and reports the per-sample step time against the one-thread loop.
+per sample), and reports the per-sample step time against the one-thread loop.
 """
 
 from __future__ import annotations

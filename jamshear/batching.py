@@ -11,8 +11,9 @@ these ways and give the same numbers (to round-off in the summation order):
   particle indices of sample ``b`` offset by ``b N``, so XLA sees one large gather and
   one scatter (what an accelerator wants; measured faster than ``vmap`` of a scatter on
   CPU for the plain energy path).
-* **vmap**: for functions without scatters (minimisers, the analysis), plain
-  ``jax.vmap`` where they are defined.
+* **vmap**: plain ``jax.vmap``: the minimisers and the analysis where they are
+  defined, and the engine's step order (:func:`vmap_samples`), where the rules below
+  keep the rebuild a branch and the pair pass's scatter in the map or flat layout.
 
 Which one a run uses is decided by the engine (:mod:`jamshear.engine`): the step order
 (:func:`default_order`) and the pair pass's batch mode (:func:`default_mode`) follow the
@@ -27,8 +28,11 @@ operations need their own rule under ``vmap``, and they get it here:
   or ``flat`` batch (:func:`default_mode`) instead of a batched scatter.
 
 Both rules are ``jax.custom_batching.custom_vmap``: without ``vmap`` the function
-itself is traced (the same program as before the rule), and forward-mode
-differentiation passes through.
+itself is traced (the same program as before the rule). A ``custom_vmap`` cannot be
+transposed, so each rule sits inside a ``jax.custom_jvp`` whose tangents go through the
+plain function: ``jax.grad`` and ``jax.jvp`` work through both. The tangents get the
+plain batching (``vmap`` of ``fn``: a batched scatter; both branches of :func:`cond`,
+selected); the primal values keep the rules.
 """
 
 from __future__ import annotations
@@ -129,7 +133,22 @@ def cond(pred, true_fn, false_fn, operand):
             out = jax.lax.cond(jnp.any(pred), some, jax.vmap(false_fn), operand)
         return out, _all_batched(out)
 
-    return branch(pred, operand)
+    @jax.custom_jvp
+    def differentiable(pred, operand):
+        return branch(pred, operand)
+
+    @differentiable.defjvp
+    def jvp(primals, tangents):
+        # A custom_vmap cannot be transposed, so the tangents are both branches' tangents,
+        # selected by pred (what vmap of lax.cond computes; a lax.cond here fails to
+        # transpose under vmap in jax 0.10). The primal keeps the branch.
+        pred, operand = primals
+        t_true = jax.jvp(true_fn, (operand,), (tangents[1],))[1]
+        t_false = jax.jvp(false_fn, (operand,), (tangents[1],))[1]
+        pick = lambda a, b: a if a.dtype == jax.dtypes.float0 else jnp.where(pred, a, b)
+        return branch(pred, operand), jax.tree.map(pick, t_true, t_false)
+
+    return differentiable(pred, operand)
 
 
 def per_sample(fn, flat=None, mode: str | None = None):
@@ -156,7 +175,13 @@ def per_sample(fn, flat=None, mode: str | None = None):
             out = jax.lax.map(lambda a: fn(*a), args)
         return out, _all_batched(out)
 
-    return g
+    @jax.custom_jvp
+    def differentiable(*args):
+        return g(*args)
+
+    # reverse mode cannot transpose a custom_vmap: the tangents go through fn itself
+    differentiable.defjvp(lambda primals, tangents: jax.jvp(fn, primals, tangents))
+    return differentiable
 
 
 def vmap_samples(fn, tree):

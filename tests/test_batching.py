@@ -144,6 +144,35 @@ def test_per_sample_rule_equals_a_loop_in_both_modes(mode, B):
     assert strip[0] == strip[1]
 
 
+@pytest.mark.parametrize("mode", ["map", "flat"])
+def test_gradients_pass_through_both_rules(mode):
+    """``jax.grad`` through ``per_sample`` and ``cond`` (a ``custom_vmap`` has no
+    transpose; the rules carry a ``custom_jvp``) equals the gradient of the plain
+    function and of ``lax.cond``, over a batch and on one sample."""
+    rng = np.random.default_rng(4)
+    x = jnp.asarray(rng.normal(size=(3, 7)))
+    idx = jnp.asarray(rng.integers(0, 5, size=(3, 7)))
+    p = jnp.asarray([True, False, True])
+    c = jnp.asarray(1.5)
+    f = batching.per_sample(_scatter_one, _scatter_flat, mode=mode)
+
+    def loss(scatter, branch):
+        def one(p1, x1, i1):
+            y, s = scatter(x1, i1, c)
+            z, _ = branch(p1, _grow, _keep, (y, c))
+            return jnp.sum(z**2) + s**2
+        return lambda x: jnp.sum(jax.vmap(one)(p, x, idx))
+
+    got = jax.jit(jax.grad(loss(f, batching.cond)))(x)
+    want = jax.grad(loss(_scatter_one, jax.lax.cond))(x)
+    np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=FEW_OPS_REL)
+    one = jax.grad(lambda x1: jnp.sum(batching.cond(p[0], _grow, _keep,
+                                                    (f(x1, idx[0], c)[0], c))[0] ** 2))(x[0])
+    ref = jax.grad(lambda x1: jnp.sum(jax.lax.cond(p[0], _grow, _keep,
+                                                   (_scatter_one(x1, idx[0], c)[0], c))[0] ** 2))(x[0])
+    np.testing.assert_allclose(np.asarray(one), np.asarray(ref), rtol=FEW_OPS_REL)
+
+
 def test_modes_are_checked_and_default_by_platform():
     assert batching.default_mode("cpu") == "map"
     assert batching.default_mode("gpu") == "flat"

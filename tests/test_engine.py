@@ -13,7 +13,8 @@ from jamshear import engine as EN
 from jamshear import oscillatory as O
 from jamshear import protocol as PR
 from jamshear.dynamics.overdamped import ListParams, System, overdamped
-from tolerances import BATCHED_ABS, BATCHED_REL, EXACT_REL, FEW_OPS_REL, ROUNDOFF_REL
+from tolerances import (BATCHED_REL, DIFFERENCE_REL, EXACT_REL, FEW_OPS_REL, ROUNDOFF_REL,
+                        SUM_ABS)
 
 N, B, N_STEP, DT = 32, 3, 40, 0.05
 
@@ -23,6 +24,7 @@ def batch():
     rng = np.random.default_rng(0)
     d = np.tile(np.r_[np.ones(N // 2), np.full(N // 2, 1 / 1.4)], (B, 1))
     L = np.sqrt(np.sum(np.pi * d**2 / 4, -1) / 0.85)
+    d[0] *= 0.05  # sample 0 has no contacts, so its pair list is never rebuilt
     s = jnp.asarray(rng.uniform(0, 1, (B, N, 2)))
     system = System(jnp.asarray(L), jnp.asarray(d), jnp.asarray([0.01, 0.05, 0.1]),
                     jnp.ones(B), jnp.ones(B))
@@ -49,6 +51,10 @@ def test_sample_and_step_orders_give_the_same_numbers(batch, measure):
     the chunk in turn must agree (to the round-off of a different fusion)."""
     a, b = _chunk(batch, measure, "samples"), _chunk(batch, measure, "steps")
     assert bool(a[2]) and bool(b[2]) and not bool(a[3]) and not bool(b[3])
+    # the rebuild branch (batching.cond) ran for samples 1 and 2 only, in both orders
+    for out in (a, b):
+        np.testing.assert_array_equal(np.asarray(out[0].pairs.gamma_ref) != 0,
+                                      [False, True, True])
     for x, y in zip(jax.tree.leaves(a[:2]), jax.tree.leaves(b[:2])):
         np.testing.assert_allclose(np.asarray(x, float), np.asarray(y, float),
                                    rtol=ROUNDOFF_REL, atol=1e-15)
@@ -129,10 +135,10 @@ def test_stress_accumulator_finalizes_an_analytic_loop_to_its_moduli():
         acc1 = A.STRESS.update(acc1, sig, sk, ck, jnp.zeros(3))
         accb = A.STRESS.update(accb, jnp.stack([sig, 2 * sig]), sk, ck, jnp.zeros((2, 3)))
     G, Gl = A.STRESS.finalize(acc1, g0, N_STEP)
-    np.testing.assert_allclose(G, [Gp, 0, G3, 0], atol=BATCHED_ABS)
-    np.testing.assert_allclose(Gl, [Gpp, 0, 0, 0], atol=BATCHED_ABS)
+    np.testing.assert_allclose(G, [Gp, 0, G3, 0], atol=SUM_ABS)
+    np.testing.assert_allclose(Gl, [Gpp, 0, 0, 0], atol=SUM_ABS)
     Gb, _ = A.STRESS.finalize(accb, jnp.asarray([g0, g0]), N_STEP)
-    np.testing.assert_allclose(Gb, [[Gp, 0, G3, 0], [2 * Gp, 0, 2 * G3, 0]], atol=BATCHED_ABS)
+    np.testing.assert_allclose(Gb, [[Gp, 0, G3, 0], [2 * Gp, 0, 2 * G3, 0]], atol=SUM_ABS)
 
 
 def test_strain_schedule_closes_every_cycle():
@@ -142,7 +148,7 @@ def test_strain_schedule_closes_every_cycle():
     np.testing.assert_allclose(PR.strain(N_STEP // 4, N_STEP, 0.1), 0.1, rtol=EXACT_REL)
     np.testing.assert_allclose(PR.strain_increment(3, N_STEP, 0.1),
                                PR.strain(4, N_STEP, 0.1) - PR.strain(3, N_STEP, 0.1),
-                               rtol=BATCHED_REL)
+                               rtol=DIFFERENCE_REL)
     np.testing.assert_allclose(PR.strain(5, N_STEP, 0.1, half=True),
                                0.1 * np.sin(2 * np.pi * 5.5 / N_STEP), rtol=FEW_OPS_REL)
 
@@ -203,3 +209,29 @@ def test_chunk_output_has_the_input_types(batch, dynamics, integrator):
                 for x in jax.tree.leaves(tree)]
 
     assert avals(out[:2]) == avals((state, acc)), (dynamics, integrator)
+
+
+def test_gradients_pass_through_the_batched_step(batch):
+    """Reverse mode through 25 batched Euler steps (the batch rules of the rebuild and
+    the pair pass inside; samples 1 and 2 rebuild) equals forward mode, and both equal a
+    central finite difference along a random direction."""
+    s, system, lp, _ = batch
+    stepper = overdamped(N_STEP, DT, lp)
+    step = EN.batch_step(stepper)
+
+    def f(s0):
+        def body(_, carry):
+            state, total = carry
+            state, aux, _ = step(state, system)
+            return state, total + jnp.sum(aux.sigma)
+
+        state, total = jax.lax.fori_loop(0, 25, body, (stepper.init(s0, system), 0.0))
+        return total + jnp.sum(state.s**2)
+
+    v = jnp.asarray(np.random.default_rng(1).normal(size=s.shape))
+    rev = float(jnp.sum(jax.jit(jax.grad(f))(s) * v))
+    fwd = float(jax.jvp(f, (s,), (v,))[1])
+    h = 1e-6  # central difference: O(h²) truncation, ~1e-10 round-off
+    fd = float((f(s + h * v) - f(s - h * v)) / (2 * h))
+    np.testing.assert_allclose(rev, fwd, rtol=ROUNDOFF_REL)
+    np.testing.assert_allclose(rev, fd, rtol=1e-6)

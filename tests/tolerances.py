@@ -16,6 +16,11 @@ FEW_OPS_REL = 1e-14
 # and summation order differ.
 BATCHED_REL = 1e-13
 BATCHED_ABS = 1e-14
+# A sum of O(100) O(1) terms against its closed form (a discrete orthogonality), absolute.
+SUM_ABS = 1e-14
+# A difference of two nearly equal O(1) values against a formula for it, relative to the
+# difference (the cancellation costs a decade or two over one rounding).
+DIFFERENCE_REL = 1e-13
 # Two code paths for one pair sum (different order, formula or layout), relative, and
 # absolute for O(1) quantities in d0, k d0 or k units (forces at equilibrium, zero sums).
 ROUNDOFF_REL = 1e-12
