@@ -82,11 +82,21 @@ def map_over_batch(fn, args, batch: tuple):
       batch: the batch shape (``()``: ``fn(args)`` itself).
     Returns ``fn``'s outputs with the leading axes ``batch`` put back.
     """
+    return _over_batch(jax.lax.map, fn, args, batch)
+
+
+def vmap_over_batch(fn, args, batch: tuple):
+    """:func:`map_over_batch` with ``jax.vmap`` instead of ``lax.map``: the samples all
+    at once, with the rules of :func:`cond` and :func:`per_sample` inside ``fn``."""
+    return _over_batch(lambda f, x: jax.vmap(f)(x), fn, args, batch)
+
+
+def _over_batch(mapper, fn, args, batch: tuple):
     if not batch:
         return fn(args)
     nb = math.prod(batch)
     flat = jax.tree.map(lambda x: x.reshape((nb,) + x.shape[len(batch):]), args)
-    out = jax.lax.map(fn, flat)
+    out = mapper(fn, flat)
     return jax.tree.map(lambda x: x.reshape(batch + x.shape[1:]), out)
 
 

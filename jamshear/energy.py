@@ -319,17 +319,10 @@ def pair_pass_complex(s, pairs: PairList, L, gamma, k, batch_mode: str | None = 
     fn = _PAIR_PASS[batching.check_mode(batch_mode)]
     s = jnp.asarray(s)
     batch = s.shape[:-2]
-    n, p = s.shape[-2], pairs.i.shape[-1]
-    nb = math.prod(batch)
     scalars = [jnp.broadcast_to(jnp.asarray(x, s.dtype), batch) for x in (L, gamma, k)]
-    if not batch:  # one sample (under the engine's vmap: the rule of batching.per_sample)
-        return fn(s, pairs.i, pairs.j, pairs.mask, pairs.dij, *scalars)
-    args = (s.reshape(nb, n, 2), pairs.i.reshape(nb, p), pairs.j.reshape(nb, p),
-            pairs.mask.reshape(nb, p), pairs.dij.reshape(nb, p),
-            *(x.reshape(nb) for x in scalars))
-    force, sigma, contact, pair_sigma = jax.vmap(fn)(*args)
-    return (force.reshape(batch + (n,)), sigma.reshape(batch), contact.reshape(batch + (p,)),
-            pair_sigma.reshape(batch + (p,)))
+    # one sample: fn itself (under the engine's vmap, the rule of batching.per_sample)
+    return batching.vmap_over_batch(
+        lambda a: fn(*a), (s, pairs.i, pairs.j, pairs.mask, pairs.dij, *scalars), batch)
 
 
 def _pair_pass_four(s, i, j, mask, dij, L, gamma, k):

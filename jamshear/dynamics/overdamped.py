@@ -18,7 +18,6 @@ from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from jamshear import batching
 from jamshear import energy as E
@@ -127,14 +126,9 @@ def maybe_rebuild(pairs: P.PairList, s, system: System, gamma, lp: ListParams,
     diameters = jnp.broadcast_to(system.diameters, s.shape[:-1])
     L = jnp.broadcast_to(jnp.asarray(system.L, s.dtype), batch)
     gamma = jnp.broadcast_to(jnp.asarray(gamma, s.dtype), batch)
-    if not batch:
-        return rebuild_if_needed(pairs, s, diameters, L, gamma, lp, per_pair)
-    nb = int(np.prod(batch))
-    args = jax.tree.map(lambda x: x.reshape((nb,) + x.shape[len(batch):]),
-                        (pairs, tuple(per_pair), s, diameters, L, gamma))
-    out = jax.vmap(lambda p, e, s1, d, L1, g: rebuild_if_needed(p, s1, d, L1, g, lp, e))(
-        *args)
-    pairs, per_pair, need = jax.tree.map(lambda x: x.reshape(batch + x.shape[1:]), out)
+    pairs, per_pair, need = batching.vmap_over_batch(
+        lambda a: rebuild_if_needed(a[0], a[2], a[3], a[4], a[5], lp, a[1]),
+        (pairs, tuple(per_pair), s, diameters, L, gamma), batch)
     return pairs, per_pair, jnp.any(need)
 
 
