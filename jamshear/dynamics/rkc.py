@@ -48,8 +48,9 @@ slowly between them, so the warm vector is nearly converged: 3 instead of 10 too
 geometrically and enters the error estimate, the step is rejected, and the power
 iteration is restarted from the error vector itself (dominated by the unstable mode) for
 ``RHO_ITERS_GUARD`` = 10 iterations, with ρ allowed only to grow. A step across a
-contact change (where f has a kink and the step's error grows as h², not h³) is the usual cause of a large rejected error here
-(99 % of the rejections at ω = 1e-4 had a contact toggle inside the step): such a step
+contact change (where f has a kink and the step's error grows as h², not h³) is the
+usual cause of a large rejected error here (99 % of the rejections at ω = 1e-4 had a
+contact toggle inside the step): such a step
 triggers the guard only when the step before it was rejected too, and its first retry
 is shortened to end inside the bracket of stage times where the stages first saw the
 toggle (at 0.1 h at least; the kink lock, :data:`KINK_LOCK`: the kink then lies near an
@@ -545,7 +546,8 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
             changed = eb.contact != prev
             kf = jnp.where((kf == none) & jnp.any(changed), ns, kf)
             tog = tog + changed.astype(jnp.int32)
-            bad = bad | P.needs_rebuild(st.pairs, ys, sys1.L, eb.gamma, lp.r_cut, lp.skin)
+            drift_b = P.rebuild_drift(st.pairs, ys, sys1.L, eb.gamma, lp.r_cut)
+            bad = bad | (drift_b >= lp.skin)
             evec = sys1.L * (12.0 * (y0 - ys) + 6.0 * h * (f0 + eb.v)) / 15.0
             err = jnp.sqrt(jnp.mean(evec * evec)) / tol  # ≤ 1: accept
             ok_num = jnp.isfinite(err)
@@ -643,9 +645,10 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
                 nfev=st.nfev + ns + jnp.where(do_probe, iters, 0),
                 accepted=st.accepted + accept, rejected=st.rejected + ~accept,
                 max_stages=jnp.where(accept, jnp.maximum(st.max_stages, ns), st.max_stages))
-            # the next step starts with a list valid to half the skin
-            need = P.needs_rebuild(st.pairs, s_new, sys1.L, ev.gamma, lp.r_cut,
-                                   0.5 * lp.skin)
+            # the next step starts with a list valid to half the skin: a rejected step
+            # stays at y0, which passed that test before the step (or the list was just
+            # built there), so only an accepted end can need a rebuild
+            need = accept & (drift_b >= 0.5 * lp.skin)
             return c._replace(st=st, tau=jnp.where(accept, tau_b, c.tau), ev=ev,
                               err_prev=jnp.where(accept, jnp.maximum(err, 1e-10),
                                                  c.err_prev),
