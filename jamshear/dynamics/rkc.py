@@ -422,6 +422,11 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
         def cond_steps(c):  # the steps between two rebuilds
             return cond(c) & ~c.need
 
+        def error_vector(y0, ys, h, f0, fb):
+            """The embedded estimate ``L (12 (y_n − y_{n+1}) + 6 h (f_n + f_{n+1}))/15`` of
+            the step's local error [d0], ``(N, 2)``."""
+            return sys1.L * (12.0 * (y0 - ys) + 6.0 * h * (f0 + fb)) / 15.0
+
         def rebuild(ops):
             """A list valid to half the skin at the step start (per-pair sums follow
             their pairs), the force evaluation redone with it; only what it changes goes
@@ -435,9 +440,11 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
 
         def probe(ops):
             """ρ from RHO_ITERS warm power iterations (seed ``v``); after a guarded
-            rejection (``grow``: seed the error vector) RHO_ITERS_GUARD of them, and ρ
-            may only grow."""
-            s, pairs, gamma, fz, v, rho_old, grow, iters = ops
+            rejection (``grow``: seed the error vector, formed here from the step's
+            ``est`` operands, so the steps that do not probe skip that (N, 2) pass)
+            RHO_ITERS_GUARD of them, and ρ may only grow."""
+            s, pairs, gamma, fz, v, rho_old, grow, iters, est = ops
+            v = jnp.where(grow, error_vector(*est), v)
             lam, v = power_lambda(s, pairs, sys1, gamma, fz, v, iters)
             rho = jnp.maximum(RHO_SAFETY * rho_scale * lam, 1e-6)
             return jnp.where(grow, jnp.maximum(rho, rho_old), rho), v
@@ -548,7 +555,7 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
             tog = tog + changed.astype(jnp.int32)
             drift_b = P.rebuild_drift(st.pairs, ys, sys1.L, eb.gamma, lp.r_cut)
             bad = bad | (drift_b >= lp.skin)
-            evec = sys1.L * (12.0 * (y0 - ys) + 6.0 * h * (f0 + eb.v)) / 15.0
+            evec = error_vector(y0, ys, h, f0, eb.v)
             err = jnp.sqrt(jnp.mean(evec * evec)) / tol  # ≤ 1: accept
             ok_num = jnp.isfinite(err)
             accept = (err <= 1.0) & ~bad & ok_num
@@ -625,7 +632,6 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
             toggled = jnp.any(tog != 0)
             grow = ~accept & rho_guard & (err > GUARD_RATIO) & (~toggled | c.rejected)
             since = jnp.where(accept, st.since + 1, jnp.where(grow, RHO_EVERY, st.since))
-            v_seed = jnp.where(grow, evec, st.v)
             do_probe = since >= RHO_EVERY
             iters = jnp.where(grow, RHO_ITERS_GUARD, RHO_ITERS)  # the probe's, if any
             s_new = jnp.where(accept, ys, y0)
@@ -637,8 +643,8 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
                         u_p=jnp.where(accept, u_a, c.u_p), have_p=c.have_p | accept)
             ev = jax.tree.map(lambda b, a_: jnp.where(accept, b, a_), eb, ev)
             rho, v = jax.lax.cond(do_probe, probe, lambda o: (o[5], o[4]),
-                                  (s_new, st.pairs, ev.gamma, ev.fz, v_seed, st.rho, grow,
-                                   iters))
+                                  (s_new, st.pairs, ev.gamma, ev.fz, st.v, st.rho, grow,
+                                   iters, (y0, ys, h, f0, eb.v)))
             st = st._replace(
                 s=s_new, h=h_next, rho=rho, v=v,
                 since=jnp.where(do_probe, 0, since).astype(st.since.dtype),
