@@ -56,9 +56,6 @@ def main():
     args = ap.parse_args()
     sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
     import bench_integrators as B
-    from jamshear import accumulate as A
-    from jamshear import oscillatory as R
-    from jamshear.analysis import moduli as M
     from jamshear.dynamics import rkc
 
     omega, g0, spec = args.omega, args.gamma0, args.packing
@@ -68,32 +65,19 @@ def main():
     lim = (2 * e2 - e1)[-1]
     rows = [dict(kind="euler dt=0.05", err=(e1[-1] - lim).tolist())]
     print(json.dumps(rows[-1]), flush=True)
-    osc = R.oscillation(omega, 0.05, 3)
-    n, dte = osc.steps_per_cycle, osc.dt_eff
+    cyc = Cycles(args, s0, system, lp, lim)
 
     for pair in args.pairs:
         a, b = map(float, pair.split(","))
-        cfgs = {x: R.make_config(g0, omega, samples=1, dt=0.05, cycles=3, integrator="rkc",
-                                 atol=x) for x in (a, b)}
-        state = R._factory(cfgs[a])(n, dte, lp, cfgs[a]).init(s0, system)
-        acc = A.init(1, s0.shape[1], lp.capacity, cfgs[a].K)
-        nfev = []
-        for cyc in range(3):
-            chunk = B.chunk_for(cfgs[a if cyc < 2 else b], n, dte, lp)[0]
-            before = int(state.nfev[0])
-            state, acc, finite, over = chunk(state, acc, system, n)
-            assert bool(finite) and not bool(over)
-            nfev.append(int(state.nfev[0]) - before)
-            if cyc < 2:
-                acc = A.reset_stress(acc)
-        g, gpp = M.harmonics_from_sums(acc.sum_sin, acc.sum_cos, system.gamma0, n)
-        G = np.array([float(g[0, 0]), float(gpp[0, 0])])
+        state, acc, nfev = cyc.start(a)
+        before = int(state.nfev[0])
+        state, acc = cyc.advance(state, acc, b, cyc.n)
         rows.append(dict(kind="atol per cycle", atol_cycles_1_2=a, atol_cycle_3=b,
-                         err=(G - lim).tolist(), nfev_cycles=nfev))
+                         err=cyc.error(acc), nfev_cycles=nfev + [int(state.nfev[0]) - before]))
         print(json.dumps(rows[-1]), flush=True)
 
     if args.windows:
-        rows += windows(args, s0, system, lp, n, dte, lim)
+        rows += windows(args, cyc)
 
     three_point = rkc.three_point
     for name in ("three-point", "trapezoid"):
@@ -112,24 +96,57 @@ def main():
             json.dump(dict(packing=spec, omega=omega, gamma0=g0, rows=rows), f, indent=1)
 
 
-def windows(args, s0, system, lp, n, dte, lim):
+class Cycles:
+    """Cycles from rest through the engine's RKC chunks, one per atol (``chunk_for``)."""
+
+    def __init__(self, args, s0, system, lp, lim):
+        import bench_integrators as B
+        from jamshear import oscillatory as R
+
+        self.B, self.R, self.args = B, R, args
+        self.s0, self.system, self.lp, self.lim = s0, system, lp, lim
+        osc = R.oscillation(args.omega, 0.05, 3)
+        self.n, self.dte = osc.steps_per_cycle, osc.dt_eff
+
+    def config(self, atol):
+        return self.R.make_config(self.args.gamma0, self.args.omega, samples=1, dt=0.05,
+                                  cycles=3, integrator="rkc", atol=atol)
+
+    def advance(self, state, acc, atol, nsteps):
+        chunk = self.B.chunk_for(self.config(atol), self.n, self.dte, self.lp)[0]
+        state, acc, finite, over = chunk(state, acc, self.system, nsteps)
+        assert bool(finite) and not bool(over)
+        return state, acc
+
+    def start(self, atol):
+        """The state after cycles 1-2 at ``atol``, with the stress sums reset, and the
+        evaluations of each of the two cycles."""
+        from jamshear import accumulate as A
+
+        cfg = self.config(atol)
+        state = self.R._factory(cfg)(self.n, self.dte, self.lp, cfg).init(self.s0, self.system)
+        acc = A.init(1, self.s0.shape[1], self.lp.capacity, cfg.K)
+        nfev = []
+        for _ in range(2):
+            before = int(state.nfev[0])
+            state, acc = self.advance(state, acc, atol, self.n)
+            nfev.append(int(state.nfev[0]) - before)
+            acc = A.reset_stress(acc)
+        return state, acc, nfev
+
+    def error(self, acc):
+        """(G'_1, G''_1) of the cycle's sums less Euler's Δt → 0 limit [k]."""
+        from jamshear.analysis import moduli as M
+
+        g, gpp = M.harmonics_from_sums(acc.sum_sin, acc.sum_cos, self.system.gamma0, self.n)
+        return (np.array([float(g[0, 0]), float(gpp[0, 0])]) - self.lim).tolist()
+
+
+def windows(args, cyc):
     """The window rows (module docstring): cycles 1-2 at ``--base``, then the third cycle
     in pieces, some of them at ``--tight``."""
-    import bench_integrators as B
-    from jamshear import accumulate as A
-    from jamshear import oscillatory as R
-    from jamshear.analysis import moduli as M
-
-    omega, g0, W = args.omega, args.gamma0, args.windows
-    cfg = {x: R.make_config(g0, omega, samples=1, dt=0.05, cycles=3, integrator="rkc",
-                            atol=x) for x in (args.base, args.tight)}
-    chunk = {x: B.chunk_for(cfg[x], n, dte, lp)[0] for x in cfg}
-    state = R._factory(cfg[args.base])(n, dte, lp, cfg[args.base]).init(s0, system)
-    acc = A.init(1, s0.shape[1], lp.capacity, cfg[args.base].K)
-    for _ in range(2):
-        state, acc, _, _ = chunk[args.base](state, acc, system, n)
-        acc = A.reset_stress(acc)
-    start = (state, acc)
+    W, n = args.windows, cyc.n
+    start = cyc.start(args.base)[:2]
     edges = [round(n * k / W) for k in range(W + 1)]
     pieces = []  # (window, piece or -1, grid steps)
     for k in range(W):
@@ -143,14 +160,12 @@ def windows(args, s0, system, lp, n, dte, lim):
         state, acc = start
         log = []
         for k, j, m in pieces:
-            x = args.tight if (k, j) in tight else args.base
             d0, f0 = float(acc.sum_diag[0, 1]), int(state.nfev[0])
-            state, acc, finite, over = chunk[x](state, acc, system, m)
-            assert bool(finite) and not bool(over)
+            state, acc = cyc.advance(state, acc,
+                                     args.tight if (k, j) in tight else args.base, m)
             log.append(dict(window=k, piece=j, diss=float(acc.sum_diag[0, 1]) - d0,
                             nfev=int(state.nfev[0]) - f0))
-        g, gpp = M.harmonics_from_sums(acc.sum_sin, acc.sum_cos, system.gamma0, n)
-        return (np.array([float(g[0, 0]), float(gpp[0, 0])]) - lim).tolist(), log
+        return cyc.error(acc), log
 
     rows = []
     err, log = run(set())
