@@ -199,19 +199,7 @@ def vmap_samples(fn, tree):
     ``jax.vmap``: the batch advances together (one step of every sample, then the next),
     with the rules of :func:`cond` and :func:`per_sample` inside. Arguments and results
     as for :func:`map_samples`."""
-    leaves, treedef = jax.tree.flatten(tree)
-    batched = [jnp.ndim(x) > 0 for x in leaves]
-    out_def = []
-
-    def one(xs):
-        out, extra = fn(jax.tree.unflatten(treedef, xs))
-        out, d = jax.tree.flatten(out)
-        out_def.append(d)
-        return out, extra
-
-    out, extra = jax.vmap(one, in_axes=([0 if b else None for b in batched],))(leaves)
-    out = [x if b else x[0] for x, b in zip(out, batched[:len(out)])]
-    return jax.tree.unflatten(out_def[0], out), extra
+    return _over_samples(lambda one, xs: jax.vmap(one)(xs), fn, tree)
 
 
 def map_samples(fn, tree):
@@ -225,6 +213,13 @@ def map_samples(fn, tree):
     Returns ``(out, extra)``, ``extra`` with a leading sample axis. A batch of one calls
     ``fn`` on the sample itself (no loop around it).
     """
+    return _over_samples(jax.lax.map, fn, tree, one_direct=True)
+
+
+def _over_samples(mapper, fn, tree, one_direct=False):
+    """``mapper(one, xs)`` (``lax.map`` or ``vmap``) of ``fn`` over the batched leaves
+    ``xs`` of ``tree``, the shared leaves closed over; ``one_direct``: a batch of one calls
+    ``fn`` on the sample itself."""
     leaves, treedef = jax.tree.flatten(tree)
     batched = [jnp.ndim(x) > 0 for x in leaves]
     out_def = []
@@ -238,11 +233,11 @@ def map_samples(fn, tree):
         return out, extra
 
     xs = [x for x, b in zip(leaves, batched) if b]
-    if xs and xs[0].shape[0] == 1:
+    if one_direct and xs and xs[0].shape[0] == 1:
         out, extra = one([x[0] for x in xs])
         out = [x[None] if b else x for x, b in zip(out, batched[:len(out)])]
         return jax.tree.unflatten(out_def[0], out), jax.tree.map(lambda x: x[None], extra)
-    out, extra = jax.lax.map(one, xs)
+    out, extra = mapper(one, xs)
     out = [x if b else x[0] for x, b in zip(out, batched[:len(out)])]
     return jax.tree.unflatten(out_def[0], out), extra
 
