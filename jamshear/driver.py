@@ -174,7 +174,7 @@ class _Loop:
         self.r_cut = float(np.max(packings.diameters))
         self.s0 = jnp.asarray(packings.positions / packings.box_size[:, None, None])
         self.rec_first = config.cycles - config.record_cycles
-        self.chunk = config.chunk_steps or EN.auto_chunk(S, N)
+        self.chunk = config.chunk_steps or EN.auto_chunk(S, N, EN.is_adaptive(config))
         self.capacity = capacity or P.suggest_capacity(P.count_candidates(
             self.s0, self.system.L, 0.0, self.r_cut + config.skin, self.system.diameters,
             config.skin), **EN.LIST_HEADROOM)

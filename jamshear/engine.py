@@ -92,6 +92,11 @@ def stepper_factory(name: str):
     return getattr(importlib.import_module(mod), fn)
 
 
+def is_adaptive(config) -> bool:
+    """Whether a run's integrator takes its own steps (RKC; per sample)."""
+    return getattr(config, "integrator", "euler") in INTEGRATOR_FACTORIES
+
+
 def stepper_for(config):
     """The stepper factory of a run's dynamics and integrator (``config``: a
     :class:`~jamshear.oscillatory.RunConfig`)."""
@@ -199,11 +204,15 @@ def _chunk_fn(cs: ChunkStepper, order: str, mesh, measure):
 
 
 @functools.lru_cache(maxsize=16)
-def _jit_measure_traced(cs: ChunkStepper):
-    """Adaptive steppers compile for long (~20 s): runs of the same schedule, list size
-    and tolerance share one compilation (the stepper factory caches ``cs``), and
-    ``measure`` is an argument (per-sample values travel in the arguments)."""
-    return jax.jit(_chunk_fn(cs, "samples", None, None))
+def _jit_measure_traced(cs: ChunkStepper, mesh=None):
+    """Adaptive steppers compile for long (4–8 s at N = 1000, one core): runs of the
+    same schedule, list size and tolerance share one compilation (the stepper factory
+    caches ``cs``), and ``measure`` is an argument (per-sample values travel in the
+    arguments), so the measured last cycle runs the program of the others, on one device
+    and sharded alike (sharded, it had compiled a second program for it: ~4 s of a cold
+    ``jamshear run`` at N = 1000)."""
+    chunk = _chunk_fn(cs, "samples", mesh, None)
+    return jax.jit(chunk) if mesh is None else shard_over_batch(chunk, mesh)
 
 
 def make_chunk(n_step: int, dt_eff: float, lp: ListParams, config, measure: bool,
@@ -236,10 +245,13 @@ def make_chunk(n_step: int, dt_eff: float, lp: ListParams, config, measure: bool
         order = batching.default_order(mesh)
     if order not in ORDERS:
         raise ParameterError(f"order={order!r} is not one of {list(ORDERS)}")
-    if cs.adaptive and mesh is None:
-        f = _jit_measure_traced(cs)
-        return lambda state, acc, system, nsteps: f(state, acc, system, nsteps,
-                                                    jnp.asarray(measure))
+    if cs.adaptive:
+        f = _jit_measure_traced(cs, mesh)
+        flag = np.asarray(bool(measure))
+        chunk = lambda state, acc, system, nsteps: f(state, acc, system, nsteps, flag)  # noqa: E731
+        if mesh is not None:
+            chunk.compiled = f.compiled
+        return chunk
     return _jit_chunk(cs, order, mesh, bool(measure))
 
 
@@ -270,29 +282,39 @@ def shard_over_batch(chunk, mesh):
     """Run ``chunk`` with the sample axis split over the devices of ``mesh`` (each
     device advances its own sub-batch; no communication but the flags).
 
+    Arguments after ``nsteps`` (an adaptive chunk's ``measure`` flag) are replicated.
     The inputs are placed with the batch sharding before every call. Without that the
     first call (host or single-device inputs) and the next ones (the previous call's
     sharded outputs) have different input shardings, and ``jit`` compiled the chunk a
     second time in the second call (~1.5 s at N = 1000; in ``bench_ensemble.py`` this
-    looked like a fixed cost of several ms per step)."""
+    looked like a fixed cost of several ms per step). Only the arrays that are not yet
+    placed so are moved: the previous chunk's outputs already are, and a
+    ``jax.device_put`` of the whole state cost ~1 ms a call (N = 1000), as much as an
+    RKC chunk between two recorded phases."""
     from jax.sharding import NamedSharding, PartitionSpec
 
     compiled = {}
+    batch, repl = NamedSharding(mesh, PartitionSpec("batch")), NamedSharding(mesh, PartitionSpec())
 
     def place(tree):
-        return jax.device_put(tree, jax.tree.map(lambda s: NamedSharding(mesh, s),
-                                                 _batch_specs(tree)))
+        def one(x):
+            want = batch if np.ndim(x) else repl
+            if isinstance(x, jax.Array) and x.sharding == want:
+                return x
+            return jax.device_put(x, want)
 
-    def call(state, acc, system, nsteps):
+        return jax.tree.map(one, tree)
+
+    def call(state, acc, system, nsteps, *extra):
         if "f" not in compiled:
             in_specs = (_batch_specs(state), _batch_specs(acc), _batch_specs(system),
-                        PartitionSpec())
+                        PartitionSpec()) + (PartitionSpec(),) * len(extra)
             out_specs = (_batch_specs(state), _batch_specs(acc), PartitionSpec(),
                          PartitionSpec())
             compiled["f"] = jax.jit(jax.shard_map(chunk, mesh=mesh, in_specs=in_specs,
                                                   out_specs=out_specs, check_vma=False))
         state, acc, system = place((state, acc, system))
-        return compiled["f"](state, acc, system, place(jnp.asarray(nsteps)))
+        return compiled["f"](state, acc, system, *place((np.asarray(nsteps),) + extra))
 
     call.compiled = compiled  # for tests: the jitted function, once built
     return call
@@ -309,10 +331,21 @@ def batch_mesh(devices=None):
     return Mesh(np.array(devices), ("batch",))
 
 
-def auto_chunk(S: int, N: int) -> int:
-    """Steps per chunk when the run does not fix them: ~2e7 particle-steps, in
-    [200, 200 000]."""
-    return int(np.clip(2e7 / (S * N), 200, 200_000))
+# an adaptive grid step costs 1/14–1/85 of an Euler step at ω = 1e-4…1e-5 (about one at
+# ω = 1e-2, where a cycle is one chunk anyway): its chunks span this many more grid steps
+ADAPTIVE_CHUNK_FACTOR = 16
+
+
+def auto_chunk(S: int, N: int, adaptive: bool = False) -> int:
+    """Grid steps per chunk when the run does not fix them: ~2e7 particle-steps, in
+    [200, 200 000] (~0.6 s of Euler at N = 1000, one core: the host reads the flags,
+    signals and checkpoints between chunks); ``adaptive`` (an integrator of
+    :data:`INTEGRATOR_FACTORIES`): :data:`ADAPTIVE_CHUNK_FACTOR` × that. A chunk end is
+    a phase target that the adaptive steps are clipped to, with a force evaluation to
+    restart from and a host round trip: 63 of them a cycle at ω = 1e-4, N = 1000 took
+    ~3 % of an RKC run's time."""
+    f = ADAPTIVE_CHUNK_FACTOR if adaptive else 1
+    return int(np.clip(f * 2e7 / (S * N), 200, f * 200_000))
 
 
 # ------------------------------------------------------------------ between chunks
