@@ -189,9 +189,9 @@ def run(packings: Packings, config: RunConfig, *, checkpoint: str | Path | None 
       capacity: initial pairs per sample (default: ``LIST_HEADROOM``, 1.05 × the count
         at the start in multiples of 64); overflow is detected and the chunk redone
         with more.
-      devices: devices to shard the sample axis over (default: all local devices);
-        the batch is padded with copies of its last sample to a multiple of their
-        number and the padding is dropped from the results.
+      devices: devices to shard the sample axis over (default: all local devices; at
+        most S of them); the batch is padded with copies of its last sample to a
+        multiple of their number and the padding is dropped from the results.
       hook: optional observer of the run (the command line's GSD dump and log lines;
         it never changes the numbers). Any of three methods, each optional:
         ``hook.frame_offsets(cycle)`` → step offsets ``0 ≤ o < n_step`` within cycle
@@ -203,8 +203,10 @@ def run(packings: Packings, config: RunConfig, *, checkpoint: str | Path | None 
         so a hook that keeps frames up to the checkpoint's step stays consistent.
         ``hook.cycle_end(cycle, info)`` after cycle ``cycle`` (1-based count of finished
         cycles): ``info`` holds ``G_storage``, ``G_loss`` (S,) of that cycle [k], ``dr``
-        (S,) the mean displacement since the previous cycle end [d0] and ``contacts``
-        (S,) the number of contacts.
+        (S,) the mean displacement since the previous cycle end [d0], ``contacts``
+        (S,) the number of contacts and ``wall_s`` (a float) the wall time since the
+        previous cycle end [s] (of the whole batch; the first cycle's, since the run's
+        set-up, includes the compilation of its chunks).
     Returns:
       a :class:`jamshear.RunResult` (fields, shapes and units: jamshear/result.py,
       docs/file-format.md "Run file").
@@ -213,6 +215,9 @@ def run(packings: Packings, config: RunConfig, *, checkpoint: str | Path | None 
     S = packings.n_samples
     if len(config.gamma0) != S:
         raise ParameterError(f"gamma0 has {len(config.gamma0)} values for {S} samples")
+    # a batch smaller than the device count takes one device per sample: padding it
+    # would run copies beside it (S = 1 on 2 CPU devices: 16 % slower, N = 1000 RKC)
+    devices = list(jax.local_devices() if devices is None else devices)[:max(S, 1)]
     mesh = batch_mesh(devices)
     n_dev = 1 if mesh is None else mesh.size
     pad = (-S) % n_dev
@@ -259,7 +264,8 @@ class _Unpadded:
 
     def cycle_end(self, cycle, info):
         if hasattr(self.hook, "cycle_end"):
-            self.hook.cycle_end(cycle, {k: np.asarray(v)[:self.S] for k, v in info.items()})
+            self.hook.cycle_end(cycle, {k: np.asarray(v)[:self.S] if np.ndim(v) else v
+                                        for k, v in info.items()})
 
     def frame_at(self, cycle, offset, state, system, n_step):
         if offset in self.frame_offsets(cycle):

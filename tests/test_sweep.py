@@ -121,6 +121,36 @@ def test_run_on_two_host_devices_equals_one_device(tmp_path, one_process):
             np.testing.assert_allclose(b[k][()], a[k][()], rtol=1e-10, atol=0)
 
 
+def test_a_batch_smaller_than_the_devices_is_not_padded():
+    """On 2 host devices one sample runs on one device (padding it with a copy of itself
+    took 16 % longer at N = 1000), three on both (padded to four); the numbers are the
+    one-device ones either way."""
+    script = textwrap.dedent("""
+        import jax, numpy as np
+        jax.config.update("jax_enable_x64", True)
+        from jamshear import oscillatory as R
+        from jamshear.io import Packings
+        n = 32
+        rng = np.random.default_rng(0)
+        d = np.r_[np.ones(n // 2), np.full(n // 2, 1 / 1.4)]
+        L = float(np.sqrt(np.sum(np.pi * d**2 / 4) / 0.8))
+        pos = rng.uniform(0, L, (3, n, 2))
+        for S in (1, 3):
+            pk = Packings(pos[:S], np.tile(d, (S, 1)), np.full(S, L), np.full(S, 0.8))
+            cfg = R.make_config([0.01] * S, 0.5, samples=S, cycles=1, dt=0.01,
+                                record_cycles=0, integrator="euler")
+            res = R.run(pk, cfg, progress=False)
+            one = R.run(pk, cfg, progress=False, devices=jax.devices()[:1])
+            same = np.array_equal(res.data["G_storage_n"], one.data["G_storage_n"])
+            print("S", S, int(res.attrs["devices"]), same)
+    """)
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    r = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
+                       text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split()[-8:] == ["S", "1", "1", "True", "S", "3", "2", "True"], r.stdout
+
+
 def test_sharded_chunk_compiles_once():
     """On 2 host devices a chunk is compiled once, not again when it is next called with
     the previous call's sharded outputs (it was, ~1.5 s per run at N = 1000)."""
