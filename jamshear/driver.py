@@ -179,6 +179,7 @@ class _Loop:
             self.s0, self.system.L, 0.0, self.r_cut + config.skin, self.system.diameters,
             config.skin), **EN.LIST_HEADROOM)
         self._compiled: dict[tuple, Any] = {}
+        self.wall_mark = time.perf_counter()  # the last cycle end seen by the hook (wall_s)
 
     # -- start
 
@@ -298,11 +299,14 @@ class _Loop:
             self.acc = A.reset_stress(acc)
         if self.hook is not None:
             contact = self.observe(self.state)[1]
+            now = time.perf_counter()
             self.hook.cycle_end(c + 1, {
                 "G_storage": Gn[:, 0], "G_loss": Gppn[:, 0],
                 "contacts": jnp.sum(contact, axis=-1),
                 "dr": np.mean(np.linalg.norm(t.strobe[:, c + 1] - t.strobe[:, c], axis=-1),
-                              axis=-1)})
+                              axis=-1),
+                "wall_s": now - self.wall_mark})
+            self.wall_mark = now
 
     # -- the cycle
 

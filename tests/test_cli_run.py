@@ -206,12 +206,30 @@ def test_log_every(capsys):
     info = {"G_storage": np.array([1.0, 3.0]), "G_loss": np.array([0.5, 0.5]),
             "dr": np.array([1e-3, 3e-3]), "contacts": np.array([10, 20])}
     for c in range(1, 6):
-        log.cycle_end(c, info)
+        log.cycle_end(c, dict(info, wall_s=0.25 * c))
     lines = capsys.readouterr().out.splitlines()
-    assert lines[0].split()[:5] == ["cycle", "G_storage", "G_loss", "dr", "contacts"]
-    assert [x.split() for x in lines[1:]] == [["2", "2", "0.5", "2.000e-03", "15.0"],
-                                             ["4", "2", "0.5", "2.000e-03", "15.0"],
-                                             ["5", "2", "0.5", "2.000e-03", "15.0"]]
+    assert lines[0].split()[:6] == ["cycle", "G_storage", "G_loss", "dr", "contacts",
+                                    "wall_s"]
+    assert [x.split() for x in lines[1:]] == [["2", "2", "0.5", "2.000e-03", "15.0", "0.50"],
+                                             ["4", "2", "0.5", "2.000e-03", "15.0", "1.00"],
+                                             ["5", "2", "0.5", "2.000e-03", "15.0", "1.25"]]
+
+
+def test_log_lines_carry_each_cycles_wall_time(packings, tmp_path, capsys):
+    """The wall_s column of a real run: one value per cycle, positive, and together no
+    more than the run's own wall time (each is the time since the previous cycle end)."""
+    t = time.perf_counter()
+    argv = [x for x in RUN if x != "--quiet"] + ["--cycles", "3", "--out", str(tmp_path / "r.h5")]
+    assert cli.main(["run", str(packings), "--gamma0", "0.01", *argv]) == 0
+    wall = time.perf_counter() - t
+    out = capsys.readouterr()
+    text = out.out + out.err
+    lines = text.splitlines()
+    head = next(i for i, x in enumerate(lines) if x.split()[:2] == ["cycle", "G_storage"])
+    rows = [x.split() for x in lines[head + 1: head + 4]]
+    assert [r[0] for r in rows] == ["1", "2", "3"], text
+    walls = np.array([float(r[5]) for r in rows])
+    assert np.all(walls > 0) and walls.sum() <= wall, (walls, wall)
 
 
 def test_gsd_frames(series):

@@ -93,8 +93,9 @@ class _Log:
     """A run hook printing a LAMMPS-thermo-style line after every ``every`` cycles."""
 
     HEADER = (f"{'cycle':>6} {'G_storage':>11} {'G_loss':>11} {'dr':>10} {'contacts':>9}"
-              "   (mean over samples; G', G'' of the cycle [k], dr since the previous "
-              "cycle end [d0])")
+              f" {'wall_s':>8}   (mean over samples; G', G'' of the cycle [k], dr since "
+              "the previous cycle end [d0]; wall_s: seconds since it, the first cycle's "
+              "with the compilation)")
 
     def __init__(self, every: int, cycles: int):
         self.every, self.cycles, self.started = every, cycles, False
@@ -110,7 +111,7 @@ class _Log:
             self.started = True
         tqdm.write(f"{cycle:>6} {np.mean(info['G_storage']):11.5g} "
                    f"{np.mean(info['G_loss']):11.5g} {np.mean(info['dr']):10.3e} "
-                   f"{np.mean(info['contacts']):9.1f}")
+                   f"{np.mean(info['contacts']):9.1f} {info.get('wall_s', np.nan):8.2f}")
 
 
 class _Hooks:
