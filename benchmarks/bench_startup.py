@@ -48,10 +48,11 @@ EVENTS = {
 }
 
 
-def call(argv, env) -> dict:
+def call(argv, env, cwd=None) -> dict:
+    """``jamshear ARGV`` in a fresh process: its compile, trace+lower and wall times [s]."""
     t = time.perf_counter()
     r = subprocess.run([sys.executable, "-c", WRAPPER, *argv], env=env, capture_output=True,
-                       text=True)
+                       text=True, cwd=cwd)
     wall = time.perf_counter() - t
     if r.returncode != 0:
         raise SystemExit(f"jamshear {' '.join(argv)} failed:\n{r.stderr[-3000:]}")

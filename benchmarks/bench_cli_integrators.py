@@ -1,0 +1,84 @@
+"""RKC against Euler through the whole command line: ``jamshear run`` end to end (issue 15,
+"Checked by": its wall time against ``jamshear run`` with Euler).
+
+``bench_integrators.py`` times the engine's chunk on one core, cycle by cycle, which is
+the integrators' own cost. A user (and a check) who times ``jamshear run`` also pays what
+surrounds it: imports, tracing and compiling (or loading from the persistent cache),
+the list build and ρ estimate, the chunk ends of the recorded phases, and writing the
+run file. This script runs the command line as a user would, with its defaults (both
+cores, 256 recorded phases in each of the last 2 cycles), each call in a fresh Python
+process, one integrator after the other:
+
+* ``cold``: an empty compilation cache (``JAMSHEAR_CACHE_DIR`` of its own per integrator),
+* ``warm``: the same command again, the cache filled by the cold call.
+
+Reported per call: the wall time of the process, and from JAX's ``jax.monitoring``
+events (as ``bench_startup.py``) the time spent compiling (or loading executables) and
+tracing + lowering. ``ratio`` = Euler's wall / RKC's for the same kind of call; the
+per-cycle ratio without the fixed costs is ``bench_integrators.py``'s.
+
+    python benchmarks/bench_cli_integrators.py --packing results/medium/packings_N1000.h5 \\
+        --sample 0 --omega 1e-4 --cycles 3 --json benchmarks/results_s16_cli.json
+
+``--code DIR`` runs another checkout's ``jamshear`` (put first on ``PYTHONPATH``, the
+processes start in a temporary directory) to compare two versions of the same command.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from bench_startup import call  # noqa: E402
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--packing", required=True, help="a `jamshear prepare` packing file")
+    ap.add_argument("--sample", default="0", help="--samples of jamshear run (default 0)")
+    ap.add_argument("--omega", type=float, default=1e-4)
+    ap.add_argument("--gamma0", type=float, default=0.01)
+    ap.add_argument("--cycles", type=int, default=3)
+    ap.add_argument("--integrators", nargs="+", default=["rkc", "euler"])
+    ap.add_argument("--calls", nargs="+", default=["cold", "warm"])
+    ap.add_argument("--code", help="checkout whose jamshear runs (default: the installed one)")
+    ap.add_argument("--json", help="write the rows here")
+    args = ap.parse_args()
+    packing = str(Path(args.packing).resolve())
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        for integ in args.integrators:
+            env = dict(os.environ, JAMSHEAR_CACHE_DIR=str(tmp / f"cache_{integ}"))
+            env.pop("JAMSHEAR_NO_CACHE", None)
+            if args.code:
+                env["PYTHONPATH"] = os.pathsep.join(
+                    [str(Path(args.code).resolve())] + env.get("PYTHONPATH", "").split(os.pathsep))
+            for kind in args.calls:
+                argv = ["run", packing, "--samples", args.sample, "--gamma0", str(args.gamma0),
+                        "--omega", str(args.omega), "--cycles", str(args.cycles),
+                        "--integrator", integ, "--out", str(tmp / f"{integ}.h5"),
+                        "--overwrite", "--quiet"]
+                r = call(argv, env, cwd=tmp)
+                rows.append(dict(integrator=integ, call=kind, **{k: round(v, 2) for k, v in r.items()}))
+                print(json.dumps(rows[-1]), flush=True)
+    head = dict(packing=args.packing, sample=args.sample, omega=args.omega,
+                gamma0=args.gamma0, cycles=args.cycles, code=args.code,
+                load=os.getloadavg()[0])
+    for kind in args.calls:
+        w = {r["integrator"]: r["wall"] for r in rows if r["call"] == kind}
+        if "rkc" in w and "euler" in w:
+            head[f"ratio_{kind}"] = round(w["euler"] / w["rkc"], 2)
+            print(f"{kind}: Euler {w['euler']:.1f} s / RKC {w['rkc']:.1f} s = "
+                  f"{w['euler'] / w['rkc']:.2f}x")
+    if args.json:
+        Path(args.json).write_text(json.dumps(dict(head, rows=rows), indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
