@@ -289,8 +289,8 @@ def shard_over_batch(chunk, mesh):
     second time in the second call (~1.5 s at N = 1000; in ``bench_ensemble.py`` this
     looked like a fixed cost of several ms per step). Only the arrays that are not yet
     placed so are moved: the previous chunk's outputs already are, and a
-    ``jax.device_put`` of the whole state cost ~1 ms a call (N = 1000), as much as an
-    RKC chunk between two recorded phases."""
+    ``jax.device_put`` of an array already placed costs ~30 µs (2 host devices), ~1 ms
+    for the ~30 arrays of a chunk's state."""
     from jax.sharding import NamedSharding, PartitionSpec
 
     compiled = {}
