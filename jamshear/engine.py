@@ -342,8 +342,8 @@ def auto_chunk(S: int, N: int, adaptive: bool = False) -> int:
     signals and checkpoints between chunks); ``adaptive`` (an integrator of
     :data:`INTEGRATOR_FACTORIES`): :data:`ADAPTIVE_CHUNK_FACTOR` × that. A chunk end is
     a phase target that the adaptive steps are clipped to, with a force evaluation to
-    restart from and a host round trip: 63 of them a cycle at ω = 1e-4, N = 1000 took
-    ~3 % of an RKC run's time."""
+    restart from and a host round trip (63 a cycle at ω = 1e-4, N = 1000 before; one
+    chunk per cycle instead measured −1 to +3 % of an RKC run's time, within the noise)."""
     f = ADAPTIVE_CHUNK_FACTOR if adaptive else 1
     return int(np.clip(f * 2e7 / (S * N), 200, f * 200_000))
 

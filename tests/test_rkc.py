@@ -381,48 +381,6 @@ def test_errors_fall_with_atol_at_the_stated_order(reference_packing):
     assert err[0] < 1e-7  # and the default atol's error is of the size of atol
 
 
-def test_sharded_rkc_chunk_compiles_once_for_both_cycle_kinds():
-    """On 2 host devices the RKC chunk of the measured last cycle and of the others is
-    one compiled program (``measure`` is an argument, as on one device): a second
-    program was ~4 s of a cold ``jamshear run`` at N = 1000. Calling it again with the
-    previous call's outputs does not compile again either."""
-    import subprocess
-    import sys
-    import textwrap
-
-    script = textwrap.dedent("""
-        import jax, jax.numpy as jnp, numpy as np
-        jax.config.update("jax_enable_x64", True)
-        from jamshear import accumulate as A, engine as EN, oscillatory as R
-        from jamshear.dynamics.overdamped import ListParams, System
-        n, b = 32, 2
-        rng = np.random.default_rng(0)
-        d = np.tile(np.r_[np.ones(n // 2), np.full(n // 2, 1 / 1.4)], (b, 1))
-        L = np.sqrt(np.sum(np.pi * d**2 / 4, -1) / 0.8)
-        s = jnp.asarray(rng.uniform(0, 1, (b, n, 2)))
-        lp = ListParams(1.0, 0.3, 512)
-        system = System(jnp.asarray(L), jnp.asarray(d), jnp.full(b, 0.01), jnp.ones(b),
-                        jnp.ones(b))
-        cfg = R.make_config(0.01, 0.5, samples=b, cycles=2, dt=0.01, integrator="rkc")
-        mesh = R.batch_mesh()
-        state = EN.chunk_stepper(40, 0.01, lp, cfg).init(s, system)
-        acc = A.init(b, n, 512, cfg.K)
-        plain = EN.make_chunk(40, 0.01, lp, cfg, False, mesh)
-        measured = EN.make_chunk(40, 0.01, lp, cfg, True, mesh)
-        out = plain(state, acc, system, 3)
-        out = measured(out[0], out[1], system, 5)
-        out = plain(out[0], out[1], system, 2)
-        jax.block_until_ready(out)
-        print("cache", plain.compiled["f"]._cache_size(),
-              measured.compiled["f"] is plain.compiled["f"], len(jax.devices()))
-    """)
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
-    r = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
-                       text=True, timeout=600)
-    assert r.returncode == 0, r.stderr
-    assert r.stdout.split()[-4:] == ["cache", "1", "True", "2"], r.stdout
-
-
 @pytest.mark.slow
 def test_two_host_devices_equal_one(reference_packing, tmp_path):
     """The sample axis sharded over 2 host devices gives the 1-device numbers (each

@@ -153,12 +153,15 @@ def test_a_batch_smaller_than_the_devices_is_not_padded():
 
 def test_sharded_chunk_compiles_once():
     """On 2 host devices a chunk is compiled once, not again when it is next called with
-    the previous call's sharded outputs (it was, ~1.5 s per run at N = 1000)."""
+    the previous call's sharded outputs (it was, ~1.5 s per run at N = 1000). The RKC
+    chunk of the measured last cycle and of the others is one program too (``measure``
+    is an argument, as on one device): a second program was ~4 s of a cold
+    ``jamshear run`` at N = 1000."""
     script = textwrap.dedent("""
         import jax, jax.numpy as jnp, numpy as np
         jax.config.update("jax_enable_x64", True)
-        from jamshear import accumulate as A, pairs as P, oscillatory as R
-        from jamshear.dynamics.overdamped import ListParams, System, overdamped
+        from jamshear import accumulate as A, engine as EN, oscillatory as R
+        from jamshear.dynamics.overdamped import ListParams, System
         n, b = 32, 4
         rng = np.random.default_rng(0)
         d = np.tile(np.r_[np.ones(n // 2), np.full(n // 2, 1 / 1.4)], (b, 1))
@@ -167,20 +170,26 @@ def test_sharded_chunk_compiles_once():
         lp = ListParams(1.0, 0.3, 512)
         system = System(jnp.asarray(L), jnp.asarray(d), jnp.full(b, 0.01), jnp.ones(b),
                         jnp.ones(b))
-        cfg = R.make_config(0.01, 0.5, samples=b, cycles=2, dt=0.01, integrator="euler")
-        state = overdamped(40, 0.01, lp).init(s, system)
-        acc = A.init(b, n, 512, cfg.K)
-        chunk = R._make_chunk(40, 0.01, lp, cfg, False, R.batch_mesh())
-        out = chunk(state, acc, system, 3)
-        out = chunk(out[0], out[1], system, 5)
-        jax.block_until_ready(out)
-        print("cache", chunk.compiled["f"]._cache_size(), len(jax.devices()))
+        for integ in ("euler", "rkc"):
+            cfg = R.make_config(0.01, 0.5, samples=b, cycles=2, dt=0.01, integrator=integ)
+            state = EN.chunk_stepper(40, 0.01, lp, cfg).init(s, system)
+            acc = A.init(b, n, 512, cfg.K)
+            plain = R._make_chunk(40, 0.01, lp, cfg, False, R.batch_mesh())
+            out = plain(state, acc, system, 3)
+            if integ == "rkc":
+                measured = R._make_chunk(40, 0.01, lp, cfg, True, R.batch_mesh())
+                out = measured(out[0], out[1], system, 5)
+                print("shared", measured.compiled["f"] is plain.compiled["f"])
+            out = plain(out[0], out[1], system, 5)
+            jax.block_until_ready(out)
+            print(integ, plain.compiled["f"]._cache_size(), len(jax.devices()))
     """)
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
     r = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
                        text=True, timeout=600)
     assert r.returncode == 0, r.stderr
-    assert r.stdout.split()[-3:] == ["cache", "1", "2"], r.stdout
+    assert r.stdout.split()[-8:] == ["euler", "1", "2", "shared", "True", "rkc", "1", "2"], \
+        r.stdout
 
 
 def test_cpu_devices_refused_once_jax_runs_with_another_count(capsys):
