@@ -20,6 +20,13 @@ per-cycle ratio without the fixed costs is ``bench_integrators.py``'s.
     python benchmarks/bench_cli_integrators.py --packing results/medium/packings_N1000.h5 \\
         --sample 0 --omega 1e-4 --cycles 3 --json benchmarks/results_s16_cli.json
 
+``--same-process`` runs the integrators' commands one after the other in one Python
+process instead (``jamshear.cli.main``, timed around each call; the process's imports
+are paid before the first), as the issue's check times RKC "against ``jamshear run``
+with Euler in the same process". JAX reads the cache directory once per process, so
+here ``cold`` is the first pass over the integrators (one empty cache for the
+process) and ``warm`` the second, which finds every program compiled in memory.
+
 ``--code DIR`` runs another checkout's ``jamshear`` (put first on ``PYTHONPATH``, the
 processes start in a temporary directory) to compare two versions of the same command.
 """
@@ -36,6 +43,33 @@ from pathlib import Path
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_startup import call  # noqa: E402
 
+# one process, several commands: their ``argv`` lists as JSON on stdin; prints one JSON
+# line of the wall times
+SAME_PROCESS = r"""
+import json, sys, time
+calls = json.load(sys.stdin)
+from jamshear.cli import main
+out = []
+for argv in calls:
+    t = time.perf_counter()
+    rc = main(argv)
+    out.append(time.perf_counter() - t)
+    if rc:
+        sys.exit(rc)
+print("BENCH " + json.dumps(out))
+"""
+
+
+def same_process(calls, env, cwd) -> list[float]:
+    """Wall times [s] of ``calls`` (argv lists) run in one fresh process."""
+    import subprocess
+
+    r = subprocess.run([sys.executable, "-c", SAME_PROCESS], input=json.dumps(calls),
+                       env=env, capture_output=True, text=True, cwd=cwd)
+    if r.returncode != 0:
+        raise SystemExit(f"same-process run failed:\n{r.stderr[-3000:]}")
+    return json.loads([x for x in r.stdout.splitlines() if x.startswith("BENCH ")][-1][6:])
+
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -47,29 +81,44 @@ def main() -> None:
     ap.add_argument("--integrators", nargs="+", default=["rkc", "euler"])
     ap.add_argument("--calls", nargs="+", default=["cold", "warm"])
     ap.add_argument("--code", help="checkout whose jamshear runs (default: the installed one)")
+    ap.add_argument("--same-process", action="store_true",
+                    help="all commands in one process (jamshear.cli.main), in the order given")
     ap.add_argument("--json", help="write the rows here")
     args = ap.parse_args()
     packing = str(Path(args.packing).resolve())
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        for integ in args.integrators:
-            env = dict(os.environ, JAMSHEAR_CACHE_DIR=str(tmp / f"cache_{integ}"))
-            env.pop("JAMSHEAR_NO_CACHE", None)
-            if args.code:
-                env["PYTHONPATH"] = os.pathsep.join(
-                    [str(Path(args.code).resolve())] + env.get("PYTHONPATH", "").split(os.pathsep))
+        env = dict(os.environ)
+        env.pop("JAMSHEAR_NO_CACHE", None)
+        if args.code:
+            env["PYTHONPATH"] = os.pathsep.join(
+                [str(Path(args.code).resolve())] + env.get("PYTHONPATH", "").split(os.pathsep))
+
+        def argv(integ):
+            return ["run", packing, "--samples", args.sample, "--gamma0", str(args.gamma0),
+                    "--omega", str(args.omega), "--cycles", str(args.cycles),
+                    "--integrator", integ, "--out", str(tmp / f"{integ}.h5"),
+                    "--overwrite", "--quiet"]
+
+        if args.same_process:
+            calls = [argv(integ) for kind in args.calls for integ in args.integrators]
+            walls = iter(same_process(calls, dict(env, JAMSHEAR_CACHE_DIR=str(tmp / "cache")),
+                                      tmp))
             for kind in args.calls:
-                argv = ["run", packing, "--samples", args.sample, "--gamma0", str(args.gamma0),
-                        "--omega", str(args.omega), "--cycles", str(args.cycles),
-                        "--integrator", integ, "--out", str(tmp / f"{integ}.h5"),
-                        "--overwrite", "--quiet"]
-                r = call(argv, env, cwd=tmp)
+                for integ in args.integrators:
+                    rows.append(dict(integrator=integ, call=kind, same_process=True,
+                                     wall=round(next(walls), 2)))
+                    print(json.dumps(rows[-1]), flush=True)
+        for integ in [] if args.same_process else args.integrators:
+            env["JAMSHEAR_CACHE_DIR"] = str(tmp / f"cache_{integ}")
+            for kind in args.calls:
+                r = call(argv(integ), env, cwd=tmp)
                 rows.append(dict(integrator=integ, call=kind, **{k: round(v, 2) for k, v in r.items()}))
                 print(json.dumps(rows[-1]), flush=True)
     head = dict(packing=args.packing, sample=args.sample, omega=args.omega,
                 gamma0=args.gamma0, cycles=args.cycles, code=args.code,
-                load=os.getloadavg()[0])
+                same_process=args.same_process, load=os.getloadavg()[0])
     for kind in args.calls:
         w = {r["integrator"]: r["wall"] for r in rows if r["call"] == kind}
         if "rkc" in w and "euler" in w:
