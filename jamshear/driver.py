@@ -174,7 +174,6 @@ class _Loop:
         self.r_cut = float(np.max(packings.diameters))
         self.s0 = jnp.asarray(packings.positions / packings.box_size[:, None, None])
         self.rec_first = config.cycles - config.record_cycles
-        self.chunk = config.chunk_steps or EN.auto_chunk(S, N, EN.is_adaptive(config))
         self.capacity = capacity or P.suggest_capacity(P.count_candidates(
             self.s0, self.system.L, 0.0, self.r_cut + config.skin, self.system.diameters,
             config.skin), **EN.LIST_HEADROOM)
@@ -206,6 +205,12 @@ class _Loop:
         state_cls = type(jax.eval_shape(lambda: self.init_state(self.lp)))
         self.state, self.acc, self.tracker = RF.unpack(arrays, state_cls)
         self.cycle, self.offset = int(meta["cycle"]), int(meta["offset"])
+
+    def chunk_steps(self) -> int:
+        """Grid steps per chunk: the run's ``chunk_steps``, else :func:`engine.auto_chunk`
+        for its stepper (adaptive steppers take longer chunks)."""
+        adaptive = EN.chunk_stepper(self.n_step, self.dt_eff, self.lp, self.config).adaptive
+        return self.config.chunk_steps or EN.auto_chunk(self.s0.shape[0], self.N, adaptive)
 
     # -- compiled pieces, one per list size
 
@@ -317,7 +322,7 @@ class _Loop:
         rec_off = (record_offsets(n_step, cfg.record_phases) if record
                    else np.array([], int)).tolist()
         self.start_cycle(measure, record)
-        ends = boundaries(n_step, self.chunk, record, cfg.record_phases)
+        ends = boundaries(n_step, self.chunk_steps(), record, cfg.record_phases)
         if self.hook is not None:  # stop where the hook wants a frame
             ends = sorted(set(ends) | {o for o in self.hook.frame_offsets(self.cycle) if o > 0})
         for end in ends:

@@ -92,11 +92,6 @@ def stepper_factory(name: str):
     return getattr(importlib.import_module(mod), fn)
 
 
-def is_adaptive(config) -> bool:
-    """Whether a run's integrator takes its own steps (RKC; per sample)."""
-    return getattr(config, "integrator", "euler") in INTEGRATOR_FACTORIES
-
-
 def stepper_for(config):
     """The stepper factory of a run's dynamics and integrator (``config``: a
     :class:`~jamshear.oscillatory.RunConfig`)."""
@@ -339,8 +334,8 @@ ADAPTIVE_CHUNK_FACTOR = 16
 def auto_chunk(S: int, N: int, adaptive: bool = False) -> int:
     """Grid steps per chunk when the run does not fix them: ~2e7 particle-steps, in
     [200, 200 000] (~0.6 s of Euler at N = 1000, one core: the host reads the flags,
-    signals and checkpoints between chunks); ``adaptive`` (an integrator of
-    :data:`INTEGRATOR_FACTORIES`): :data:`ADAPTIVE_CHUNK_FACTOR` × that. A chunk end is
+    signals and checkpoints between chunks); ``adaptive`` (a
+    :class:`ChunkStepper` that takes its own steps): :data:`ADAPTIVE_CHUNK_FACTOR` × that. A chunk end is
     a phase target that the adaptive steps are clipped to, with a force evaluation to
     restart from and a host round trip (63 a cycle at ω = 1e-4, N = 1000 before; one
     chunk per cycle instead measured −1 to +3 % of an RKC run's time, within the noise)."""
