@@ -26,6 +26,7 @@ functions take one sample or any leading batch axes.
 
 from __future__ import annotations
 
+import functools
 from typing import Callable, NamedTuple
 
 import jax
@@ -59,8 +60,10 @@ def init_one(n: int, capacity: int, K: int, dtype=jnp.float64) -> Accumulators:
     return Accumulators(**fields)
 
 
+@functools.partial(jax.jit, static_argnames=("batch", "n", "capacity", "K", "dtype"))
 def init(batch: int, n: int, capacity: int, K: int, dtype=jnp.float64) -> Accumulators:
-    """Zeroed sums of a batch: :func:`init_one` with a leading axis ``batch``."""
+    """Zeroed sums of a batch: :func:`init_one` with a leading axis ``batch`` (one
+    program, not an eager zeros per field)."""
     return jax.tree.map(lambda x: jnp.zeros((batch,) + x.shape, x.dtype),
                         init_one(n, capacity, K, dtype))
 
@@ -146,6 +149,7 @@ def reset_stress(acc: Accumulators) -> Accumulators:
                         sum_diag=jnp.zeros_like(acc.sum_diag))
 
 
+@jax.jit
 def start_measurement(acc: Accumulators, r_tilde, contact) -> Accumulators:
     """Zero the measured-cycle sums at the cycle start ``r̃ (B, N, 2)``."""
     return acc._replace(

@@ -11,6 +11,7 @@ same floating-point operations as an uninterrupted one (bit-identical results).
 from __future__ import annotations
 
 import contextlib
+import math
 import signal
 import time
 from pathlib import Path
@@ -27,7 +28,7 @@ from jamshear import runfile as RF
 from jamshear.checks import ParameterError
 from jamshear.dynamics.overdamped import ListParams, System
 from jamshear.io import Packings, load_checkpoint, save_checkpoint
-from jamshear.protocol import Oscillation, oscillation, phase
+from jamshear.protocol import Oscillation, oscillation
 
 
 class Interrupted(Exception):
@@ -193,7 +194,7 @@ class _Loop:
         self.state = self.init_state(self.lp)
         self.acc = A.init(S, self.N, self.capacity, c.K)
         self.tracker = RF.Tracker(S, self.N, c.K, c.cycles, c.record_cycles, c.record_phases)
-        self.tracker.strobe[:, 0] = np.asarray(self.system.L[:, None, None] * self.s0)
+        self.tracker.strobe[:, 0] = np.asarray(self.system.L)[:, None, None] * np.asarray(self.s0)
         self.tracker.potential[:, 0] = np.asarray(EN.cycle_end_energy(self.state, self.system))
         self.tracker.kinetic[:, 0] = 0.0  # every run starts from rest
         self.cycle, self.offset = 0, 0
@@ -267,7 +268,7 @@ class _Loop:
         j = (self.cycle - self.rec_first) * self.config.record_phases + m
         t.traj[:, j] = r_tilde
         t.traj_sigma[:, j] = sigma
-        t.traj_theta[j] = float(phase(int(step), self.n_step))
+        t.traj_theta[j] = 2.0 * math.pi / self.n_step * (int(step) % self.n_step)  # phase()
         t.contact_z[:, j] = z
 
     def start_cycle(self, measure: bool, record: bool) -> None:
@@ -277,8 +278,8 @@ class _Loop:
         if measure:
             _, contact, fresh, _ = self.observe(self.state)
             self.state = self.state._replace(pairs=fresh)  # what the next step would build
-            self.acc = A.start_measurement(
-                self.acc, self.system.L[:, None, None] * self.state.s, contact)
+            r_tilde = np.asarray(self.system.L)[:, None, None] * np.asarray(self.state.s)
+            self.acc = A.start_measurement(self.acc, r_tilde, contact)
         if record:
             self.record(0)
 
@@ -286,20 +287,18 @@ class _Loop:
         """Cycle end (γ = 0): moduli of the cycle, strobe, energies; the measured
         cycle closes its contact loop, the others reset their stress sums."""
         c, t, st, sy, acc = self.cycle, self.tracker, self.state, self.system, self.acc
-        Gn, Gppn = A.STRESS.finalize(acc, sy.gamma0, self.n_step)
+        Gn, Gppn = EN.cycle_moduli(acc, sy.gamma0, self.n_step)
         t.G_cycle[:, c] = np.asarray(Gn)
         t.Gpp_cycle[:, c] = np.asarray(Gppn)
-        t.strobe[:, c + 1] = np.asarray(sy.L[:, None, None] * st.s)
+        t.strobe[:, c + 1] = np.asarray(sy.L)[:, None, None] * np.asarray(st.s)
         t.energy_flow[:, c] = np.asarray(acc.sum_diag)
         t.potential[:, c + 1] = np.asarray(EN.cycle_end_energy(st, sy))
-        t.kinetic[:, c + 1] = np.asarray(self.observe(st)[3][:, 2])
+        t.kinetic[:, c + 1] = np.asarray(self.observe(st)[3])[:, 2]
         if measure:
             # close the loop: the end state is the start of the next period
             _, contact, fresh, _ = self.observe(st)
-            acc = EN.carry_pairs(acc, st.pairs, fresh, self.N)
+            self.acc = EN.close_contact_loop(acc, st.pairs, fresh, contact, self.N)
             self.state = st._replace(pairs=fresh)
-            self.acc = acc._replace(toggles=acc.toggles + (contact != acc.prev_contact),
-                                    prev_contact=contact)
         else:
             self.acc = A.reset_stress(acc)
         if self.hook is not None:

@@ -349,8 +349,15 @@ def auto_chunk(S: int, N: int, adaptive: bool = False) -> int:
 def make_observe(n_step: int, dt_eff: float, lp: ListParams, config):
     """σ, contacts and energy flow at the current state, as the next step measures them
     (host bookkeeping outside the loop; the stepped state is discarded). Returns a jitted
-    ``observe(state, system) -> (sigma (S,), contact (S, P), pairs, diag (S, 3))``."""
-    step = batch_step(stepper_factory(config.dynamics)(n_step, dt_eff, lp, config))
+    ``observe(state, system) -> (sigma (S,), contact (S, P), pairs, diag (S, 3))``, one
+    per stepper (the factories cache theirs), so a second run of the same shapes in a
+    process does not compile it again (~2 s at N = 1000)."""
+    return _jit_observe(stepper_factory(config.dynamics)(n_step, dt_eff, lp, config))
+
+
+@functools.lru_cache(maxsize=16)
+def _jit_observe(stepper):
+    step = batch_step(stepper)
 
     def observe(state, system):
         new, aux, _ = step(state, system, ())
@@ -382,11 +389,27 @@ def reallocate(state, acc, system: System, lp: ListParams, n_step: int):
     return state._replace(pairs=new), acc
 
 
+@functools.partial(jax.jit, static_argnums=3)
 def carry_pairs(acc, old, new, n):
-    """Per-pair accumulators follow their pairs from list ``old`` to list ``new``."""
+    """Per-pair accumulators follow their pairs from list ``old`` to list ``new`` (one
+    program: eager, its sorts and searches were ~25 small compilations per run)."""
     return acc._replace(**{f: P.carry_over(old, new, getattr(acc, f), n,
                                            fill=jnp.zeros((), getattr(acc, f).dtype))
                            for f in A.PER_PAIR})
+
+
+@functools.partial(jax.jit, static_argnums=4)
+def close_contact_loop(acc, old, fresh, contact, n):
+    """The measured cycle's end: the per-pair sums follow their pairs to the list
+    ``fresh`` that the next step would build, and the contact changes of the step into
+    the end state (``contact`` (S, P) on ``fresh``) are counted, closing the loop."""
+    acc = carry_pairs(acc, old, fresh, n)
+    return acc._replace(toggles=acc.toggles + (contact != acc.prev_contact),
+                        prev_contact=contact)
+
+
+# a cycle's (G'_k, G''_k) from its stress sums, one program (n_step static)
+cycle_moduli = jax.jit(A.STRESS.finalize, static_argnums=2)
 
 
 def pair_stress(s, pairs, system: System, gamma):

@@ -12,6 +12,7 @@ import math
 from typing import NamedTuple
 
 import jax.numpy as jnp
+import numpy as np
 
 from jamshear.checks import ParameterError, check_range
 from jamshear.space import MAX_ABS_STRAIN
@@ -56,7 +57,7 @@ def check_gamma0(gamma0, positive: bool = False) -> None:
     """The one γ0 check: every amplitude in ``[0, 1/2]`` (``positive``: in ``(0, 1/2]``,
     e.g. for AQS moduli), since a tilted box equals Lees–Edwards only while |γ| ≤ 1/2;
     raises :class:`~jamshear.checks.ParameterError`."""
-    for g in jnp.atleast_1d(jnp.asarray(gamma0, float)).tolist():
+    for g in np.atleast_1d(np.asarray(gamma0, float)).tolist():  # host values
         check_range(
             "gamma0", g, 0.0, MAX_ABS_STRAIN, lo_open=positive,
             hint="a tilted box equals Lees–Edwards only while |γ| ≤ 1/2"

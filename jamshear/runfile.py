@@ -4,6 +4,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -78,18 +80,18 @@ def results(state, acc, tracker, system, config, osc, lp, packings, phash, meta,
     """The :class:`RunResult` of an oscillatory run from its final stepper state, the
     accumulators and the per-cycle records."""
     n_step, K = osc.steps_per_cycle, config.K
-    R, a, b = A.POSITIONS.finalize(acc, system.gamma0, n_step)
-    pair_G, pair_Gpp = A.PAIR_STRESS.finalize(acc, system.gamma0, n_step)
+    R, a, b, pair_G, pair_Gpp, toggles = jax.device_get(
+        _finalize_measured(acc, system.gamma0, n_step))
     g0 = np.asarray(config.gamma0)
     data = {
         "G_storage_n_cycle": tracker.G_cycle, "G_loss_n_cycle": tracker.Gpp_cycle,
         "strobe_positions": tracker.strobe,
         "fourier/R": np.asarray(R), "fourier/a": np.asarray(a),
         "fourier/b": np.asarray(b),
-        "contact_toggles": np.asarray(A.CONTACTS.finalize(acc, system.gamma0, n_step)),
+        "contact_toggles": np.asarray(toggles),
         "pair_G_storage": np.asarray(pair_G), "pair_G_loss": np.asarray(pair_Gpp),
         "pair_i": np.asarray(state.pairs.i), "pair_j": np.asarray(state.pairs.j),
-        "final_positions": np.asarray(system.L[:, None, None] * state.s),
+        "final_positions": np.asarray(system.L)[:, None, None] * np.asarray(state.s),
         "trajectory/positions": tracker.traj, "trajectory/sigma": tracker.traj_sigma,
         "trajectory/theta": tracker.traj_theta, "trajectory/z_mean": tracker.contact_z,
         "energy/work": tracker.energy_flow[..., 0],
@@ -116,6 +118,24 @@ def results(state, acc, tracker, system, config, osc, lp, packings, phash, meta,
     return assemble(data, attrs, packings, g0, meta)
 
 
+@functools.partial(jax.jit, static_argnums=2)
+def _finalize_measured(acc, gamma0, n_step: int):
+    """The measured cycle's Fourier coefficients ``(R, a, b)``, per-pair moduli and
+    contact toggles from its sums, one program."""
+    return (*A.POSITIONS.finalize(acc, gamma0, n_step),
+            *A.PAIR_STRESS.finalize(acc, gamma0, n_step),
+            A.CONTACTS.finalize(acc, gamma0, n_step))
+
+
+@functools.partial(jax.jit, static_argnums=(2, 3))
+def _states(strobe, toggles, m_max: int, d_c: float):
+    """``(dr_m, dr(n), dr, period, absorbing, N_cc)`` of :mod:`jamshear.analysis.states`
+    and :func:`~jamshear.analysis.contacts.n_cc`, one program."""
+    dr_m = ST.displacements(strobe, m_max)
+    dr, period, absorbing = ST.state(dr_m, d_c)
+    return dr_m, ST.dr_series(dr_m), dr, period, absorbing, C.n_cc(toggles)
+
+
 def assemble(data: dict, attrs: dict, packings, gamma0, meta=None) -> RunResult:
     """The one result assembly of every protocol (oscillatory, AQS).
 
@@ -134,11 +154,11 @@ def assemble(data: dict, attrs: dict, packings, gamma0, meta=None) -> RunResult:
     d.update({"G_storage": Gn[:, -1, 0], "G_loss": Gppn[:, -1, 0],
               "G_storage_n": Gn[:, -1], "G_loss_n": Gppn[:, -1],
               "G_storage_cycle": Gn[..., 0], "G_loss_cycle": Gppn[..., 0]})
-    dr_m = np.asarray(ST.displacements(jnp.asarray(d["strobe_positions"]), attrs["m_max"]))
-    dr, period, absorbing = ST.state(dr_m, attrs["d_c"])
-    d.update({"dr_m": dr_m, "dr": np.asarray(ST.dr_series(jnp.asarray(dr_m))),
-              "period": np.asarray(period), "absorbing": np.asarray(absorbing),
-              "N_cc": np.asarray(C.n_cc(jnp.asarray(d["contact_toggles"])))})
+    dr_m, dr_n, dr, period, absorbing, n_cc = jax.device_get(_states(
+        jnp.asarray(d["strobe_positions"]), jnp.asarray(d["contact_toggles"]),
+        int(attrs["m_max"]), float(attrs["d_c"])))
+    d.update({"dr_m": dr_m, "dr": dr_n, "period": period, "absorbing": absorbing,
+              "N_cc": n_cc})
     for name in ("fourier/R", "final_positions"):
         d[name] = np.mod(np.asarray(d[name]), L[:, None, None])
     d.update({"diameters": packings.diameters, "box_size": packings.box_size,

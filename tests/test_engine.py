@@ -188,6 +188,42 @@ def test_equal_runs_share_one_compiled_chunk(batch):
     assert c1._cache_size() == 1
 
 
+@pytest.mark.parametrize("kind", [dict(integrator="rkc"), dict(integrator="euler"),
+                                  dict(dynamics="underdamped")], ids=str)
+def test_a_second_equal_run_compiles_nothing(packings_n32_file, kind):
+    """A run repeated in one process (a notebook cell run again, the Euler run beside the
+    RKC one that the benchmarks time) finds every program it needs compiled in memory: the
+    chunk, the observer of the chunk ends (compiled anew in every run until session 18,
+    ~2 s at N = 1000) and the small host-side functions. Counted with JAX's own
+    backend-compile events, with no persistent cache in the way."""
+    import jamshear
+
+    pk, _ = jamshear.read_packings(packings_n32_file)
+    # an ω no other test runs (n_step = 243), so that the first run compiles here
+    cfg = O.make_config(0.01, 0.517, samples=2, cycles=2, record_phases=8, **kind)
+    # a program not in memory goes to the persistent cache (a request, then a hit or a
+    # backend compile) or, without one, straight to a backend compile
+    counts = {"/jax/compilation_cache/compile_requests_use_cache": 0,
+              "/jax/core/compile/backend_compile_duration": 0}
+
+    def listen(event, *args, **kw):
+        if event in counts:
+            counts[event] += 1
+
+    jax.monitoring.register_event_listener(listen)
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        first = O.run(pk, cfg, progress=False)
+        n_first = dict(counts)
+        second = O.run(pk, cfg, progress=False)
+    finally:
+        jax.monitoring.unregister_event_listener(listen)
+        jax.monitoring.unregister_event_duration_listener(listen)
+    assert sum(n_first.values()) > 0  # the listeners see the first run's compilations
+    assert counts == n_first, f"the second run compiled: {counts} after {n_first}"
+    np.testing.assert_array_equal(first.data["G_storage_n"], second.data["G_storage_n"])
+
+
 @pytest.mark.parametrize("dynamics,integrator", [("overdamped", "euler"),
                                                  ("overdamped", "rkc"),
                                                  ("underdamped", None)])

@@ -146,6 +146,10 @@ def overdamped(n_step: int, dt_eff: float, lp: ListParams) -> Stepper:
         gamma = PR.strain(step, n_step, system.gamma0)
         return OverdampedState(s, lp.build(s, system.diameters, system.L, gamma), step)
 
+    # jitted, as RKC's: eager, the list build's lax.map over samples was traced and
+    # compiled anew in every run (its closure is new each time)
+    init = jax.jit(init)
+
     def step(state: OverdampedState, system: System, per_pair=()):
         gamma = PR.strain(state.step, n_step, system.gamma0)
         pairs, per_pair, rebuilt = rebuild_if_needed(state.pairs, state.s, system.diameters,

@@ -44,6 +44,7 @@ import functools
 import math
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 
 from jamshear import energy as E
@@ -170,6 +171,8 @@ def underdamped(n_step: int, dt_eff: float, lp: ListParams, mass: float = 1.0,
         pairs = lp.build(s, system.diameters, system.L, gamma)
         p = jnp.zeros_like(s) if p is None else jnp.asarray(p, s.dtype)
         return UnderdampedState(s, pairs, step, p)
+
+    init = jax.jit(init)  # as overdamped's: one compilation per stepper, not per run
 
     def step(state: UnderdampedState, system: System, per_pair=()):
         g0 = system.gamma0
