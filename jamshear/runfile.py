@@ -154,7 +154,7 @@ def assemble(data: dict, attrs: dict, packings, gamma0, meta=None) -> RunResult:
     d.update({"G_storage": Gn[:, -1, 0], "G_loss": Gppn[:, -1, 0],
               "G_storage_n": Gn[:, -1], "G_loss_n": Gppn[:, -1],
               "G_storage_cycle": Gn[..., 0], "G_loss_cycle": Gppn[..., 0]})
-    dr_m, dr_n, dr, period, absorbing, n_cc = jax.device_get(_states(
+    dr_m, dr_n, _, period, absorbing, n_cc = jax.device_get(_states(
         jnp.asarray(d["strobe_positions"]), jnp.asarray(d["contact_toggles"]),
         int(attrs["m_max"]), float(attrs["d_c"])))
     d.update({"dr_m": dr_m, "dr": dr_n, "period": period, "absorbing": absorbing,
