@@ -143,6 +143,7 @@ def update_trajectory_weighted(acc: Accumulators, r_tilde, sin_k, cos_k, weight
 PER_PAIR = ("prev_contact", "toggles", "pair_sin", "pair_cos")  # follow pairs on rebuilds
 
 
+@jax.jit
 def reset_stress(acc: Accumulators) -> Accumulators:
     return acc._replace(sum_sin=jnp.zeros_like(acc.sum_sin),
                         sum_cos=jnp.zeros_like(acc.sum_cos),

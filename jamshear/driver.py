@@ -11,7 +11,6 @@ same floating-point operations as an uninterrupted one (bit-identical results).
 from __future__ import annotations
 
 import contextlib
-import math
 import signal
 import time
 from pathlib import Path
@@ -262,13 +261,13 @@ class _Loop:
     def record(self, m: int) -> None:
         """Keep recorded phase ``m`` of the current recorded cycle."""
         sigma, contact, fresh, _ = self.observe(self.state)
-        r_tilde, sigma, z, step = jax.device_get(
-            EN.record_values(self.state, self.system, sigma, contact, fresh))
+        r_tilde, sigma, z, theta = jax.device_get(
+            EN.record_values(self.state, self.system, sigma, contact, fresh, self.n_step))
         t = self.tracker
         j = (self.cycle - self.rec_first) * self.config.record_phases + m
         t.traj[:, j] = r_tilde
         t.traj_sigma[:, j] = sigma
-        t.traj_theta[j] = 2.0 * math.pi / self.n_step * (int(step) % self.n_step)  # phase()
+        t.traj_theta[j] = theta
         t.contact_z[:, j] = z
 
     def start_cycle(self, measure: bool, record: bool) -> None:

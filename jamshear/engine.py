@@ -372,12 +372,13 @@ def cycle_end_energy(state, system: System):
     return E.energy(state.s, state.pairs, system.L, jnp.zeros_like(system.L), system.k)
 
 
-@jax.jit
-def record_values(state, system: System, sigma, contact, fresh):
+@functools.partial(jax.jit, static_argnums=5)
+def record_values(state, system: System, sigma, contact, fresh, n_step: int):
     """What a recorded phase keeps: ``(r̃ = L s (S, N, 2), σ (S,), mean contacts per
-    particle (S,), step ())``."""
+    particle (S,), phase θ ())``."""
     z = E.contacts_per_particle(contact, fresh, state.s.shape[-2])
-    return to_nonaffine(state.s, system.L), sigma, jnp.mean(z, axis=-1), state.step
+    return (to_nonaffine(state.s, system.L), sigma, jnp.mean(z, axis=-1),
+            PR.phase(state.step, n_step))
 
 
 def reallocate(state, acc, system: System, lp: ListParams, n_step: int):
