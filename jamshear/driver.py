@@ -292,20 +292,20 @@ class _Loop:
         t.strobe[:, c + 1] = np.asarray(sy.L)[:, None, None] * np.asarray(st.s)
         t.energy_flow[:, c] = np.asarray(acc.sum_diag)
         t.potential[:, c + 1] = np.asarray(EN.cycle_end_energy(st, sy))
-        t.kinetic[:, c + 1] = np.asarray(self.observe(st)[3])[:, 2]
+        # what the next step sees: its contacts on the list it would use (``fresh``)
+        _, contact, fresh, diag = self.observe(st)
+        t.kinetic[:, c + 1] = np.asarray(diag)[:, 2]
         if measure:
             # close the loop: the end state is the start of the next period
-            _, contact, fresh, _ = self.observe(st)
             self.acc = EN.close_contact_loop(acc, st.pairs, fresh, contact, self.N)
             self.state = st._replace(pairs=fresh)
         else:
             self.acc = A.reset_stress(acc)
         if self.hook is not None:
-            contact = self.observe(self.state)[1]
             now = time.perf_counter()
             self.hook.cycle_end(c + 1, {
                 "G_storage": Gn[:, 0], "G_loss": Gppn[:, 0],
-                "contacts": jnp.sum(contact, axis=-1),
+                "contacts": np.sum(np.asarray(contact), axis=-1),
                 "dr": np.mean(np.linalg.norm(t.strobe[:, c + 1] - t.strobe[:, c], axis=-1),
                               axis=-1),
                 "wall_s": now - self.wall_mark})

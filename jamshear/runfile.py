@@ -129,11 +129,11 @@ def _finalize_measured(acc, gamma0, n_step: int):
 
 @functools.partial(jax.jit, static_argnums=(2, 3))
 def _states(strobe, toggles, m_max: int, d_c: float):
-    """``(dr_m, dr(n), dr, period, absorbing, N_cc)`` of :mod:`jamshear.analysis.states`
+    """``(dr_m, dr(n), period, absorbing, N_cc)`` of :mod:`jamshear.analysis.states`
     and :func:`~jamshear.analysis.contacts.n_cc`, one program."""
     dr_m = ST.displacements(strobe, m_max)
-    dr, period, absorbing = ST.state(dr_m, d_c)
-    return dr_m, ST.dr_series(dr_m), dr, period, absorbing, C.n_cc(toggles)
+    _, period, absorbing = ST.state(dr_m, d_c)
+    return dr_m, ST.dr_series(dr_m), period, absorbing, C.n_cc(toggles)
 
 
 def assemble(data: dict, attrs: dict, packings, gamma0, meta=None) -> RunResult:
@@ -154,7 +154,7 @@ def assemble(data: dict, attrs: dict, packings, gamma0, meta=None) -> RunResult:
     d.update({"G_storage": Gn[:, -1, 0], "G_loss": Gppn[:, -1, 0],
               "G_storage_n": Gn[:, -1], "G_loss_n": Gppn[:, -1],
               "G_storage_cycle": Gn[..., 0], "G_loss_cycle": Gppn[..., 0]})
-    dr_m, dr_n, _, period, absorbing, n_cc = jax.device_get(_states(
+    dr_m, dr_n, period, absorbing, n_cc = jax.device_get(_states(
         jnp.asarray(d["strobe_positions"]), jnp.asarray(d["contact_toggles"]),
         int(attrs["m_max"]), float(attrs["d_c"])))
     d.update({"dr_m": dr_m, "dr": dr_n, "period": period, "absorbing": absorbing,

@@ -194,8 +194,9 @@ def test_a_second_equal_run_compiles_nothing(packings_n32_file, kind):
     """A run repeated in one process (a notebook cell run again, the Euler run beside the
     RKC one that the benchmarks time) finds every program it needs compiled in memory: the
     chunk, the observer of the chunk ends (compiled anew in every run until session 18,
-    ~2 s at N = 1000) and the small host-side functions. Counted with JAX's own
-    backend-compile events, with no persistent cache in the way."""
+    ~2 s at N = 1000) and the small host-side functions. Counted with JAX's own events:
+    compile requests to the persistent cache (on in the test session) and backend
+    compiles (without one)."""
     import jamshear
 
     pk, _ = jamshear.read_packings(packings_n32_file)
