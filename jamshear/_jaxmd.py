@@ -3,10 +3,11 @@ does not use.
 
 ``import jax_md`` (0.2.x) runs its package ``__init__``, which imports every submodule:
 ``rigid_body`` evaluates its shape tables eagerly at import (about 120 tiny XLA
-compilations), and ``energy`` imports ``nn`` (e3nn-jax, haiku-style models) and
-ml_collections. On the 2-core machine that was 23 s of a fresh process's start-up
-under load, 11 s with a warm compilation cache (benchmarks/README.md, "Start-up"),
-paid by every ``jamshear`` command, notebook kernel and test subprocess, though
+compilations), ``energy`` imports ``nn`` (e3nn-jax, haiku-style models) and
+ml_collections, and ``interpolate`` imports ``scipy.interpolate`` (0.5 s; nothing else
+in jamshear imports SciPy). On the 2-core machine that was 23 s of a fresh process's
+start-up under load, 11 s with a warm compilation cache (benchmarks/README.md,
+"Start-up"), paid by every ``jamshear`` command, notebook kernel and test subprocess, though
 jamshear needs only ``jax_md.space`` (the sheared periodic space) and
 ``jax_md.minimize`` (FIRE). The same cost is reported for other command-line tools
 built on jax-md (apax-hub/apax issue 132).
@@ -29,7 +30,7 @@ import importlib.util
 import sys
 import types
 
-DEFERRED = ("energy", "nn", "rigid_body")
+DEFERRED = ("energy", "interpolate", "nn", "rigid_body")
 # what the import system itself looks up on a module; never a reason to load it
 _IMPORT_ATTRS = frozenset({"__path__", "__file__", "__cached__", "__loader__", "__package__",
                            "__spec__", "__name__", "__builtins__"})

@@ -126,19 +126,20 @@ def _fresh(code: str) -> str:
 
 def test_jax_md_heavy_submodules_load_only_when_used():
     """jamshear needs jax_md.space and jax_md.minimize; jax-md's eagerly evaluated
-    rigid_body tables and the nn models behind jax_md.energy (23 s of start-up on the
-    loaded 2-core machine) run only when a user touches them (jamshear/_jaxmd.py), and
-    then they work."""
+    rigid_body tables, the nn models behind jax_md.energy (23 s of start-up on the
+    loaded 2-core machine) and the SciPy behind jax_md.interpolate (0.5 s) run only when
+    a user touches them (jamshear/_jaxmd.py), and then they work."""
     out = _fresh(
-        "import sys, jamshear.space, jamshear.minimize, jamshear.packing\n"
+        "import sys, jamshear.space, jamshear.minimize, jamshear.packing, jamshear.engine\n"
         "from jamshear._jaxmd import DEFERRED, _Deferred\n"
         "print(all(type(sys.modules['jax_md.' + n]) is _Deferred for n in DEFERRED))\n"
-        "print('e3nn_jax' in sys.modules)\n"
+        "print('e3nn_jax' in sys.modules, 'scipy' in sys.modules)\n"
         "import jax_md, jax_md.energy\n"
         "f = jax_md.energy.soft_sphere_pair\n"
         "print(type(sys.modules['jax_md.energy']) is not _Deferred, callable(f),\n"
-        "      type(sys.modules['jax_md.rigid_body']) is _Deferred)\n")
-    assert out.split() == ["True", "False", "True", "True", "True"], out
+        "      type(sys.modules['jax_md.rigid_body']) is _Deferred,\n"
+        "      callable(jax_md.interpolate.spline))\n")
+    assert out.split() == ["True", "False", "False", "True", "True", "True", "True"], out
 
 
 @pytest.mark.slow  # imports all of jax-md (~25 s on the loaded machine)
