@@ -191,6 +191,14 @@ class _Loop:
         S = self.s0.shape[0]
         self.lp = ListParams(self.r_cut, c.skin, self.capacity)
         self.state = self.init_state(self.lp)
+        while bool(np.any(np.asarray(self.state.pairs.overflow))):  # a given capacity
+            # too small for the packings: the start's list (phase 0's record, the first
+            # energies) must hold every pair too, as every chunk's does
+            counts = np.asarray(jax.device_get(self.state.pairs.count))
+            self.lp = self.lp._replace(capacity=max(
+                P.suggest_capacity(counts, **EN.LIST_HEADROOM), self.lp.capacity + 256))
+            self.state = self.init_state(self.lp)
+        self.capacity = self.lp.capacity
         self.acc = A.init(S, self.N, self.capacity, c.K)
         self.tracker = RF.Tracker(S, self.N, c.K, c.cycles, c.record_cycles, c.record_phases)
         self.tracker.strobe[:, 0] = np.asarray(self.system.L)[:, None, None] * np.asarray(self.s0)

@@ -172,14 +172,18 @@ def test_absorbing_small_and_plastic_large_amplitude(reference_packing):
 
 
 def test_overflow_reallocates_instead_of_dropping(reference_packing, small_runs):
-    """Starting with a far too small capacity gives the same physics as the default."""
+    """Starting with a far too small capacity gives the same physics as the default, and
+    the same records: the start's list is grown before phase 0 is recorded (it was not:
+    phase 0's σ and the start's energy came from a truncated list)."""
     pk = _ref_packings(reference_packing, 2).select([0])
     kw = dict(cycles=2, record_phases=32, chunk_steps=100, integrator="euler")
     tiny = R.run(pk, R.make_config(2e-3, 0.2, samples=1, **kw), progress=False, capacity=256)
     ref = small_runs[1][0]
     assert tiny.attrs["pair_capacity"] > 256
-    np.testing.assert_allclose(tiny.data["G_storage_n"], ref.data["G_storage_n"],
-                               rtol=1e-10)
+    for key in ("G_storage_n", "G_loss_n", "trajectory/positions", "trajectory/sigma",
+                "trajectory/z_mean", "strobe_positions", "energy/potential"):
+        np.testing.assert_allclose(tiny.data[key], ref.data[key], rtol=1e-10, atol=1e-13,
+                                   err_msg=key)
 
 
 def test_energy_balance_closes_at_order_dt(reference_packing):
