@@ -5,7 +5,10 @@ on one sample, in the same process, interleaved (Euler, RKC, Euler), starting fr
 Packings (``--packing``, several allowed): ``ref`` (the shared reference packing, N = 256,
 φ = 0.87), ``prepare:N`` (``jamshear.packing.prepare(N, 0.87, seed=1)``, made at run time,
 nothing cached), or a file the user passes (``.npz`` with positions, diameters, L, or a
-``jamshear prepare`` packing file: its sample 0, or sample k as ``FILE.h5@k``).
+``jamshear prepare`` packing file: its sample 0, or sample k as ``FILE.h5@k``), or the
+state of a run at a cycle end, ``RUN.h5@i:c``: sample i of a ``jamshear run`` file at the
+end of its cycle c (``strobe_positions``, where γ = 0), e.g. a state that has reached
+its absorbing cycle (give that run's ω and the sample's γ0).
 
 * Euler: ``--euler-steps`` steps (default 10 000, or one cycle if shorter) timed before
   and after the RKC cycle, the faster taken, and scaled to a cycle (``n_step =
@@ -91,6 +94,14 @@ def load_packing(spec: str):
     from jamshear.io import read_packings
 
     path, _, k = spec.partition("@")  # FILE.h5@k: sample k of a packing file (default 0)
+    if ":" in k:  # RUN.h5@i:c: sample i of a run file at the end of its cycle c
+        import h5py
+
+        i, c = (int(x) for x in k.split(":"))
+        with h5py.File(path, "r") as f:
+            L = float(f["box_size"][i])
+            r = np.mod(np.asarray(f["strobe_positions"][i, c]), L)  # γ = 0 at cycle ends
+            return r, np.asarray(f["diameters"][i]), L
     k = int(k or 0)
     pk, _ = read_packings(path)
     return pk.positions[k], pk.diameters[k], float(pk.box_size[k])
@@ -175,7 +186,7 @@ def euler_cycles(s0, system, lp, omega, dt, cycles, spec, cache):
     path = None
     if cache:
         path_, _, k = spec.partition("@")
-        tag = (Path(path_).stem + (f"_s{k}" if k and k != "0" else "")
+        tag = (Path(path_).stem + (f"_s{k.replace(':', '_c')}" if k and k != "0" else "")
                if spec not in ("ref",) else "ref")
         name = f"euler_{tag}_g{float(system.gamma0[0]):g}_w{omega:g}_dt{dt:g}.json"
         path = Path(cache) / name
