@@ -238,23 +238,35 @@ class _Loop:
 
     # -- one chunk
 
-    def advance_to(self, end: int, measure: bool) -> None:
-        """Advance to offset ``end`` of the cycle; on a pair-list overflow re-allocate
-        and redo the chunk (no pair is ever dropped); raise :class:`RunFault` on a
-        non-finite state."""
+    def launch(self, state, acc, nsteps: int, measure: bool):
+        """Dispatch one chunk of ``nsteps`` grid steps from ``(state, acc)``; returns its
+        ``(state, acc, finite, overflow)`` without waiting for them (JAX's asynchronous
+        dispatch)."""
+        return self.chunk_fn(measure)(state, acc, self.system, nsteps)
+
+    def advance_to(self, end: int, measure: bool, first=None) -> bool:
+        """Advance to offset ``end`` of the cycle (``first``: the chunk's outputs if it
+        was launched already, :meth:`launch`); on a pair-list overflow re-allocate and
+        redo the chunk (no pair is ever dropped); raise :class:`RunFault` on a
+        non-finite state. Returns False when the chunk was redone (work launched from
+        its first outputs is void)."""
         before = (self.state, self.acc)
+        first = first or self.launch(*before, end - self.offset, measure)
+        redone = False
         while True:
-            state, acc, finite, overflow = self.chunk_fn(measure)(
-                before[0], before[1], self.system, end - self.offset)
+            state, acc, finite, overflow = first
             if not bool(overflow):
                 break
+            redone = True
             counts = np.asarray(jax.device_get(state.pairs.count))
             self.lp = self.lp._replace(capacity=max(
                 P.suggest_capacity(counts, **EN.LIST_HEADROOM), self.lp.capacity + 256))
             before = EN.reallocate(*before, self.system, self.lp, self.n_step)
+            first = self.launch(*before, end - self.offset, measure)
         if not bool(finite):
             raise RunFault(self._fault_message(end))
         self.state, self.acc, self.offset = state, acc, end
+        return not redone
 
     def _fault_message(self, end: int) -> str:
         euler = self.config.integrator == "euler"
@@ -266,11 +278,16 @@ class _Loop:
 
     # -- records
 
-    def record(self, m: int) -> None:
-        """Keep recorded phase ``m`` of the current recorded cycle."""
-        sigma, contact, fresh, _ = self.observe(self.state)
+    def record_launch(self, state):
+        """Dispatch the values of a recorded phase at ``state`` (not waited for)."""
+        sigma, contact, fresh, _ = self.observe(state)
+        return EN.record_values(state, self.system, sigma, contact, fresh, self.n_step)
+
+    def record(self, m: int, values=None) -> None:
+        """Keep recorded phase ``m`` of the current recorded cycle (``values``: from
+        :meth:`record_launch` at the current state, if launched already)."""
         r_tilde, sigma, z, theta = jax.device_get(
-            EN.record_values(self.state, self.system, sigma, contact, fresh, self.n_step))
+            self.record_launch(self.state) if values is None else values)
         t = self.tracker
         j = (self.cycle - self.rec_first) * self.config.record_phases + m
         t.traj[:, j] = r_tilde
@@ -331,14 +348,28 @@ class _Loop:
         ends = boundaries(n_step, self.chunk_steps(), record, cfg.record_phases)
         if self.hook is not None:  # stop where the hook wants a frame
             ends = sorted(set(ends) | {o for o in self.hook.frame_offsets(self.cycle) if o > 0})
-        for end in ends:
-            if end <= self.offset:
-                continue
-            self.advance_to(end, measure)
+        # Pipelined: a chunk's successor in the cycle (and the values of its recorded
+        # phase) are dispatched from its outputs before the host waits for its flags,
+        # so the device runs the next chunk while the host checks and stores this one
+        # (the host's work per chunk end is ~3 ms, 512 of them in the recorded cycles of
+        # a default run). The same programs on the same inputs: the same bits; after an
+        # overflow (the chunk redone with a larger list) what was dispatched is dropped.
+        ends = [e for e in ends if e > self.offset]
+        ahead = None
+        for i, end in enumerate(ends):
+            out = ahead or self.launch(self.state, self.acc, end - self.offset, measure)
+            rec = (self.record_launch(out[0])
+                   if record and end < n_step and end in rec_off else None)
+            ahead = (self.launch(out[0], out[1], ends[i + 1] - end, measure)
+                     if i + 1 < len(ends) else None)
+            if not self.advance_to(end, measure, first=out):  # redone: drop what was
+                ahead = None  # dispatched from its first outputs
+                if rec is not None:
+                    rec = self.record_launch(self.state)
             if bar is not None:
                 bar.update(end - (bar.n - self.cycle * n_step))
-            if record and end < n_step and end in rec_off:
-                self.record(rec_off.index(end))
+            if rec is not None:
+                self.record(rec_off.index(end), rec)
             if self.hook is not None:  # a cycle's end is offset 0 of the next cycle
                 self.hook.frame_at(*((self.cycle, end) if end < n_step else (self.cycle + 1, 0)),
                                    self.state, self.system, n_step)

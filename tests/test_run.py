@@ -174,7 +174,9 @@ def test_absorbing_small_and_plastic_large_amplitude(reference_packing):
 def test_overflow_reallocates_instead_of_dropping(reference_packing, small_runs):
     """Starting with a far too small capacity gives the same physics as the default, and
     the same records: the start's list is grown before phase 0 is recorded (it was not:
-    phase 0's σ and the start's energy came from a truncated list)."""
+    phase 0's σ and the start's energy came from a truncated list). The first chunk
+    overflows with its successor and its recorded phase (offset 20) already dispatched
+    from its outputs (the driver's pipeline): both are dropped and redone."""
     pk = _ref_packings(reference_packing, 2).select([0])
     kw = dict(cycles=2, record_phases=32, chunk_steps=100, integrator="euler")
     tiny = R.run(pk, R.make_config(2e-3, 0.2, samples=1, **kw), progress=False, capacity=256)
