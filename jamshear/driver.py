@@ -194,9 +194,7 @@ class _Loop:
         while bool(np.any(np.asarray(self.state.pairs.overflow))):  # a given capacity
             # too small for the packings: the start's list (phase 0's record, the first
             # energies) must hold every pair too, as every chunk's does
-            counts = np.asarray(jax.device_get(self.state.pairs.count))
-            self.lp = self.lp._replace(capacity=max(
-                P.suggest_capacity(counts, **EN.LIST_HEADROOM), self.lp.capacity + 256))
+            self.grow_list(self.state.pairs.count)
             self.state = self.init_state(self.lp)
         self.capacity = self.lp.capacity
         self.acc = A.init(S, self.N, self.capacity, c.K)
@@ -236,6 +234,13 @@ class _Loop:
                                                   self.config, measure, self.mesh)
         return self._compiled[key]
 
+    def grow_list(self, counts) -> None:
+        """A larger pair capacity after an overflow (``counts``: the candidate pairs the
+        builds found, per sample): the head-room rule, and at least 256 more slots."""
+        counts = np.asarray(jax.device_get(counts))
+        self.lp = self.lp._replace(capacity=max(
+            P.suggest_capacity(counts, **EN.LIST_HEADROOM), self.lp.capacity + 256))
+
     # -- one chunk
 
     def launch(self, state, acc, nsteps: int, measure: bool):
@@ -258,9 +263,7 @@ class _Loop:
             if not bool(overflow):
                 break
             redone = True
-            counts = np.asarray(jax.device_get(state.pairs.count))
-            self.lp = self.lp._replace(capacity=max(
-                P.suggest_capacity(counts, **EN.LIST_HEADROOM), self.lp.capacity + 256))
+            self.grow_list(state.pairs.count)
             before = EN.reallocate(*before, self.system, self.lp, self.n_step)
             first = self.launch(*before, end - self.offset, measure)
         if not bool(finite):

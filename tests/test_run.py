@@ -2,6 +2,7 @@
 
 import math
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -174,9 +175,7 @@ def test_absorbing_small_and_plastic_large_amplitude(reference_packing):
 def test_overflow_reallocates_instead_of_dropping(reference_packing, small_runs):
     """Starting with a far too small capacity gives the same physics as the default, and
     the same records: the start's list is grown before phase 0 is recorded (it was not:
-    phase 0's σ and the start's energy came from a truncated list). The first chunk
-    overflows with its successor and its recorded phase (offset 20) already dispatched
-    from its outputs (the driver's pipeline): both are dropped and redone."""
+    phase 0's σ and the start's energy came from a truncated list)."""
     pk = _ref_packings(reference_packing, 2).select([0])
     kw = dict(cycles=2, record_phases=32, chunk_steps=100, integrator="euler")
     tiny = R.run(pk, R.make_config(2e-3, 0.2, samples=1, **kw), progress=False, capacity=256)
@@ -185,6 +184,40 @@ def test_overflow_reallocates_instead_of_dropping(reference_packing, small_runs)
     for key in ("G_storage_n", "G_loss_n", "trajectory/positions", "trajectory/sigma",
                 "trajectory/z_mean", "strobe_positions", "energy/potential"):
         np.testing.assert_allclose(tiny.data[key], ref.data[key], rtol=1e-10, atol=1e-13,
+                                   err_msg=key)
+
+
+def test_an_overflow_in_the_pipeline_drops_what_was_dispatched(reference_packing, small_runs,
+                                                              monkeypatch):
+    """The driver dispatches a chunk's successor and its recorded phase's values from the
+    chunk's outputs before it reads the chunk's flags. A chunk that reports an overflow in
+    the middle of a recorded cycle has both dropped: it is redone with a larger list, its
+    successor is dispatched again from the redone outputs, and the run equals the default
+    one, records included."""
+    real, calls = R._make_chunk, []
+
+    def make(*a, **k):
+        chunk = real(*a, **k)
+
+        def flagged(state, acc, system, nsteps):
+            calls.append(nsteps)
+            out = chunk(state, acc, system, nsteps)
+            if len(calls) == 5:  # the 5th chunk of cycle 1 reports a (false) overflow
+                out = (*out[:3], jnp.asarray(True))
+            return out
+        return flagged
+
+    monkeypatch.setattr(R, "_make_chunk", make)
+    pk = _ref_packings(reference_packing, 2).select([0])
+    kw = dict(cycles=2, record_phases=32, chunk_steps=100, integrator="euler")
+    run = R.run(pk, R.make_config(2e-3, 0.2, samples=1, **kw), progress=False)
+    ref = small_runs[1][0]
+    assert run.attrs["pair_capacity"] > ref.attrs["pair_capacity"]  # the redo's list
+    # call 6 ran ahead from call 5's outputs and was dropped; calls 7 and 8 redo both spans
+    assert calls[6] == calls[4] and calls[7] == calls[5]
+    for key in ("G_storage_n", "G_loss_n", "trajectory/positions", "trajectory/sigma",
+                "trajectory/z_mean", "strobe_positions", "N_cc"):
+        np.testing.assert_allclose(run.data[key], ref.data[key], rtol=1e-10, atol=1e-13,
                                    err_msg=key)
 
 
