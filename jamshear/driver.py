@@ -196,8 +196,7 @@ class _Loop:
             # energies) must hold every pair too, as every chunk's does
             self.grow_list(self.state.pairs.count)
             self.state = self.init_state(self.lp)
-        self.capacity = self.lp.capacity
-        self.acc = A.init(S, self.N, self.capacity, c.K)
+        self.acc = A.init(S, self.N, self.lp.capacity, c.K)
         self.tracker = RF.Tracker(S, self.N, c.K, c.cycles, c.record_cycles, c.record_phases)
         self.tracker.strobe[:, 0] = np.asarray(self.system.L)[:, None, None] * np.asarray(self.s0)
         self.tracker.potential[:, 0] = np.asarray(EN.cycle_end_energy(self.state, self.system))
@@ -256,7 +255,8 @@ class _Loop:
         non-finite state. Returns False when the chunk was redone (work launched from
         its first outputs is void)."""
         before = (self.state, self.acc)
-        first = first or self.launch(*before, end - self.offset, measure)
+        if first is None:
+            first = self.launch(*before, end - self.offset, measure)
         redone = False
         while True:
             state, acc, finite, overflow = first
@@ -360,7 +360,8 @@ class _Loop:
         ends = [e for e in ends if e > self.offset]
         ahead = None
         for i, end in enumerate(ends):
-            out = ahead or self.launch(self.state, self.acc, end - self.offset, measure)
+            out = (ahead if ahead is not None
+                   else self.launch(self.state, self.acc, end - self.offset, measure))
             rec = (self.record_launch(out[0])
                    if record and end < n_step and end in rec_off else None)
             ahead = (self.launch(out[0], out[1], ends[i + 1] - end, measure)
