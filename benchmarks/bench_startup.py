@@ -8,6 +8,9 @@ second finds the compiled executables there. Reported per call, from JAX's own
 - ``compile``: XLA backend compilation (``/jax/core/compile/backend_compile_duration``;
   on a cache hit this is the time to load the executable);
 - ``trace+lower``: tracing to a jaxpr and lowering to StableHLO (not cached by JAX);
+- ``import``: ``import jax`` and ``jamshear.cli`` (not cached; JAX's dependency
+  ml_dtypes 0.7.0 alone took 1.1–1.2 s of it, hence the bound ``ml_dtypes<0.7`` in
+  pyproject.toml: 0.6.0 loads in 6 ms);
 - ``wall``: the whole process (imports, work, writing).
 
 Target (issue 17): the second call spends ≤ 2 s compiling. Usage::
@@ -28,6 +31,8 @@ import time
 from pathlib import Path
 
 WRAPPER = r"""
+import time
+t0 = time.perf_counter()
 import atexit, json, sys, jax
 totals = {}
 def listen(event, duration, **kw):
@@ -37,6 +42,7 @@ def report():
     print("BENCH " + json.dumps(totals), file=sys.stderr)
 atexit.register(report)
 from jamshear.cli import main
+totals["import"] = time.perf_counter() - t0
 sys.argv = ["jamshear"] + sys.argv[1:]
 sys.exit(main())
 """
@@ -59,6 +65,7 @@ def call(argv, env, cwd=None) -> dict:
     line = [x for x in r.stderr.splitlines() if x.startswith("BENCH ")][-1]
     ev = json.loads(line[6:])
     out = {k: sum(ev.get(e, 0.0) for e in names) for k, names in EVENTS.items()}
+    out["import"] = ev.get("import", 0.0)
     out["wall"] = wall
     return out
 
@@ -85,11 +92,11 @@ def main() -> None:
             rows.append(("analyze", i, call(["analyze", str(tmp / "run1.h5")], env)))
         n_files = sum(1 for _ in (tmp / "cache").iterdir())
     print(f"N={args.n}, {args.samples} samples; cache entries after all calls: {n_files}")
-    print(f"{'command':>8} {'call':>4} {'compile [s]':>12} {'trace+lower [s]':>16} "
-          f"{'wall [s]':>9}")
+    print(f"{'command':>8} {'call':>4} {'import [s]':>11} {'compile [s]':>12} "
+          f"{'trace+lower [s]':>16} {'wall [s]':>9}")
     for name, i, r in rows:
-        print(f"{name:>8} {i:>4} {r['compile']:12.2f} {r['trace+lower']:16.2f} "
-              f"{r['wall']:9.1f}")
+        print(f"{name:>8} {i:>4} {r['import']:11.2f} {r['compile']:12.2f} "
+              f"{r['trace+lower']:16.2f} {r['wall']:9.1f}")
     for name in ("run", "analyze"):
         first, second = (r for n, _, r in rows if n == name)
         ok = "met" if second["compile"] <= 2.0 else "NOT met"
