@@ -62,6 +62,7 @@ import numpy as np
 jax.config.update("jax_enable_x64", True)
 
 from jamshear import accumulate as A  # noqa: E402
+from jamshear import engine as EN  # noqa: E402
 from jamshear import pairs as P  # noqa: E402
 from jamshear import oscillatory as R  # noqa: E402
 from jamshear.analysis import moduli as M  # noqa: E402
@@ -146,7 +147,7 @@ def cycles_of(integrator, s0, system, lp, omega, dt, cycles, atol=1e-8):
                         integrator=integrator, atol=atol)
     osc = R.oscillation(omega, dt, cycles)
     n, dte = osc.steps_per_cycle, osc.dt_eff
-    state = R._factory(cfg)(n, dte, lp, cfg).init(s0, system)
+    state = EN.chunk_stepper(n, dte, lp, cfg).init(s0, system)
     acc = A.init(1, s0.shape[1], lp.capacity, cfg.K)
     entry = chunk_for(cfg, n, dte, lp)
     _warm(entry, state, acc, system, min(n, 64))  # compile (and warm) on a short target
@@ -217,7 +218,7 @@ def euler_stretch(s0, system, lp, omega, dt, steps):
     osc = R.oscillation(omega, dt, 1)
     n, dte = osc.steps_per_cycle, osc.dt_eff
     steps = min(steps, n)
-    state = R._factory(cfg)(n, dte, lp, cfg).init(s0, system)
+    state = EN.chunk_stepper(n, dte, lp, cfg).init(s0, system)
     acc = A.init(1, s0.shape[1], lp.capacity, cfg.K)
     entry = chunk_for(cfg, n, dte, lp)
     _warm(entry, state, acc, system, 64)

@@ -86,6 +86,7 @@ def main():
         for atol in args.quadrature:
             B._CHUNKS.clear()
             rkc.stepper.cache_clear()
+            rkc.shared.cache_clear()  # the engine's stepper (schedule as data)
             G, _, nfev = B.cycles_of("rkc", s0, system, lp, omega, 0.05, 3, atol)[:3]
             rows.append(dict(kind="quadrature", rule=name, atol=atol, err=(G[-1] - lim).tolist(),
                              nfev_cycle_3=nfev))
@@ -124,7 +125,7 @@ class Cycles:
         from jamshear import accumulate as A
 
         cfg = self.config(atol)
-        state = self.R._factory(cfg)(self.n, self.dte, self.lp, cfg).init(self.s0, self.system)
+        state = self.R.EN.chunk_stepper(self.n, self.dte, self.lp, cfg).init(self.s0, self.system)
         acc = A.init(1, self.s0.shape[1], self.lp.capacity, cfg.K)
         nfev = []
         for _ in range(2):

@@ -41,7 +41,7 @@ def one(packing: str, cap: int) -> dict:
                         atol=1e-8)
     osc = R.oscillation(omega, 0.05, 1)
     n, dte = osc.steps_per_cycle, osc.dt_eff
-    state = R._factory(cfg)(n, dte, lp, cfg).init(s0, system)
+    state = EN.chunk_stepper(n, dte, lp, cfg).init(s0, system)
     acc = A.init(1, s0.shape[1], lp.capacity, cfg.K)
     chunk = EN.make_chunk(n, dte, lp, cfg, False)
     span = n // 40

@@ -30,6 +30,7 @@ orders give the same numbers. Over several devices the sample axis is split with
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import importlib
 from typing import Callable, NamedTuple
@@ -78,12 +79,29 @@ class ChunkStepper(NamedTuple):
     :class:`~jamshear.accumulate.Accumulators`; ``fault``: a bool, true when the stepper
     gave up, e.g. a collapsed adaptive step). ``adaptive``: each sample takes its own
     steps (always run sample by sample); otherwise ``advance`` may also be vmapped
-    (``order="steps"``).
+    (``order="steps"``). ``schedule``: ``(n_step, Δt_eff, atol)`` of a stepper that
+    takes its schedule as data (RKC: :func:`jamshear.dynamics.rkc.shared`); its
+    ``advance`` gets it as ``sched=`` (the chunk passes it as an argument, so one
+    compiled chunk serves every ω and tolerance) and ``init`` has it bound.
     """
 
     init: Callable
     advance: Callable
     adaptive: bool
+    schedule: tuple | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class _BoundInit:
+    """``init(s0, system)`` of a stepper whose jitted ``init`` takes the schedule as a
+    traced ``sched`` (compared and hashed by its fields, like the rest of a
+    :class:`ChunkStepper`)."""
+
+    init: Callable
+    schedule: tuple
+
+    def __call__(self, s0, system: System):
+        return self.init(s0, system, sched=np.asarray(self.schedule, np.float64))
 
 
 def stepper_factory(name: str):
@@ -158,7 +176,10 @@ def chunk_stepper(n_step: int, dt_eff: float, lp: ListParams, config) -> ChunkSt
     """The :class:`ChunkStepper` of a run (``config``: a ``RunConfig``)."""
     st = stepper_for(config)(n_step, dt_eff, lp, config)
     if hasattr(st, "advance"):  # adaptive: advances one sample to a phase target itself
-        return ChunkStepper(st.init, st.advance, True)
+        sched = getattr(st, "schedule", None)
+        if sched is None:
+            return ChunkStepper(st.init, st.advance, True)
+        return ChunkStepper(_BoundInit(st.init, sched), st.advance, True, sched)
     return _fixed_step_cached(st, int(n_step))
 
 
@@ -167,13 +188,17 @@ def chunk_stepper(n_step: int, dt_eff: float, lp: ListParams, config) -> ChunkSt
 _fixed_step_cached = functools.lru_cache(maxsize=16)(fixed_step)
 
 
-def over_samples(advance, state, acc, system: System, nsteps, measure, order: str):
+def over_samples(advance, state, acc, system: System, nsteps, measure, order: str,
+                 sched=None):
     """``advance`` (one sample) over the batch: each sample in turn (``"samples"``,
     :func:`jamshear.batching.map_samples`) or all together (``"steps"``,
-    :func:`jamshear.batching.vmap_samples`). Returns ``(state, acc, fault (S,))``."""
+    :func:`jamshear.batching.vmap_samples`); ``sched``: the schedule of a stepper that
+    takes it as data (:class:`ChunkStepper`). Returns ``(state, acc, fault (S,))``."""
+    kw = {} if sched is None else {"sched": sched}
+
     def one(tree):
         st, ac, sy = tree
-        st, ac, fault = advance(st, ac, sy, nsteps, measure)
+        st, ac, fault = advance(st, ac, sy, nsteps, measure, **kw)
         return (st, ac), fault
 
     over = batching.map_samples if order == "samples" else batching.vmap_samples
@@ -182,12 +207,12 @@ def over_samples(advance, state, acc, system: System, nsteps, measure, order: st
 
 
 def _chunk_fn(cs: ChunkStepper, order: str, mesh, measure):
-    """The traceable chunk ``(state, acc, system, nsteps[, measure]) -> (state, acc,
-    finite, overflow)``."""
+    """The traceable chunk ``(state, acc, system, nsteps[, measure, sched]) -> (state,
+    acc, finite, overflow)``."""
 
-    def chunk(state, acc, system: System, nsteps, measure_=measure):
+    def chunk(state, acc, system: System, nsteps, measure_=measure, sched=None):
         state, acc, fault = over_samples(cs.advance, state, acc, system, nsteps, measure_,
-                                         "samples" if cs.adaptive else order)
+                                         "samples" if cs.adaptive else order, sched)
         finite = jnp.all(jnp.isfinite(state.s)) & ~jnp.any(fault)
         overflow = jnp.any(state.pairs.overflow)
         if mesh is not None:  # flags are global over the shards
@@ -198,14 +223,19 @@ def _chunk_fn(cs: ChunkStepper, order: str, mesh, measure):
     return chunk
 
 
-@functools.lru_cache(maxsize=16)
 def _jit_measure_traced(cs: ChunkStepper, mesh=None):
-    """Adaptive steppers compile for long (4–8 s at N = 1000, one core): runs of the
-    same schedule, list size and tolerance share one compilation (the stepper factory
-    caches ``cs``), and ``measure`` is an argument (per-sample values travel in the
-    arguments), so the measured last cycle runs the program of the others, on one device
-    and sharded alike (sharded, it had compiled a second program for it: ~4 s of a cold
-    ``jamshear run`` at N = 1000)."""
+    """Adaptive steppers compile for long (3–5 s at N = 256–1000): runs of the same list
+    size share one compilation (the stepper factory caches ``cs.advance``; a stepper
+    that takes its schedule as data, RKC, shares it over every ω and tolerance too), and
+    ``measure`` is an argument (per-sample values travel in the arguments), so the
+    measured last cycle runs the program of the others, on one device and sharded alike
+    (sharded, it had compiled a second program for it: ~4 s of a cold ``jamshear run``
+    at N = 1000)."""
+    return _jit_adaptive(cs._replace(init=None, schedule=None), mesh)
+
+
+@functools.lru_cache(maxsize=16)
+def _jit_adaptive(cs: ChunkStepper, mesh):
     chunk = _chunk_fn(cs, "samples", mesh, None)
     return jax.jit(chunk) if mesh is None else shard_over_batch(chunk, mesh)
 
@@ -242,8 +272,13 @@ def make_chunk(n_step: int, dt_eff: float, lp: ListParams, config, measure: bool
         raise ParameterError(f"order={order!r} is not one of {list(ORDERS)}")
     if cs.adaptive:
         f = _jit_measure_traced(cs, mesh)
-        flag = np.asarray(bool(measure))
-        chunk = lambda state, acc, system, nsteps: f(state, acc, system, nsteps, flag)  # noqa: E731
+        extra = (np.asarray(bool(measure)),)
+        if cs.schedule is not None:
+            extra += (np.asarray(cs.schedule, np.float64),)
+
+        def chunk(state, acc, system, nsteps):
+            return f(state, acc, system, nsteps, *extra)
+
         if mesh is not None:
             chunk.compiled = f.compiled
         return chunk
@@ -277,7 +312,8 @@ def shard_over_batch(chunk, mesh):
     """Run ``chunk`` with the sample axis split over the devices of ``mesh`` (each
     device advances its own sub-batch; no communication but the flags).
 
-    Arguments after ``nsteps`` (an adaptive chunk's ``measure`` flag) are replicated.
+    Arguments after ``nsteps`` (an adaptive chunk's ``measure`` flag and schedule) are
+    replicated.
     The inputs are placed with the batch sharding before every call. Without that the
     first call (host or single-device inputs) and the next ones (the previous call's
     sharded outputs) have different input shardings, and ``jit`` compiled the chunk a
@@ -291,9 +327,9 @@ def shard_over_batch(chunk, mesh):
     compiled = {}
     batch, repl = NamedSharding(mesh, PartitionSpec("batch")), NamedSharding(mesh, PartitionSpec())
 
-    def place(tree):
+    def place(tree, replicated=False):
         def one(x):
-            want = batch if np.ndim(x) else repl
+            want = batch if np.ndim(x) and not replicated else repl
             if isinstance(x, jax.Array) and x.sharding == want:
                 return x
             return jax.device_put(x, want)
@@ -309,7 +345,8 @@ def shard_over_batch(chunk, mesh):
             compiled["f"] = jax.jit(jax.shard_map(chunk, mesh=mesh, in_specs=in_specs,
                                                   out_specs=out_specs, check_vma=False))
         state, acc, system = place((state, acc, system))
-        return compiled["f"](state, acc, system, *place((np.asarray(nsteps),) + extra))
+        return compiled["f"](state, acc, system,
+                             *place((np.asarray(nsteps),) + extra, replicated=True))
 
     call.compiled = compiled  # for tests: the jitted function, once built
     return call

@@ -225,6 +225,49 @@ def test_a_second_equal_run_compiles_nothing(packings_n32_file, kind):
     np.testing.assert_array_equal(first.data["G_storage_n"], second.data["G_storage_n"])
 
 
+def test_rkc_runs_at_another_frequency_and_tolerance_compile_neither_chunk_nor_init(
+        packings_n32_file):
+    """RKC's program takes the schedule (n_step, Δt_eff, atol) as data: a run at a second
+    ω and atol in one process (a sweep over ω, the paper's two frequencies) reuses the
+    chunk and ``init`` compiled for the first (3–5 s and 1–3 s cold at N = 256–1000).
+    Read from JAX's compile log, which names each program that is traced and lowered
+    anew (before session 20 both were compiled again for every ω and atol)."""
+    import logging
+
+    import jamshear
+
+    pk, _ = jamshear.read_packings(packings_n32_file)
+    names = []
+
+    class Names(logging.Handler):
+        def emit(self, record):
+            msg = record.getMessage()
+            if msg.startswith("Compiling "):
+                names.append(msg.split()[1])
+
+    handler = Names()
+    logger = logging.getLogger("jax")
+    logger.addHandler(handler)
+    try:
+        with jax.log_compiles():
+            # ω that no other test runs (n_step = 252, 239)
+            first = O.run(pk, O.make_config(0.01, 0.5006, samples=2, cycles=1,
+                                            record_phases=8), progress=False)
+            n_first = list(names)
+            second = O.run(pk, O.make_config(0.01, 0.5258, samples=2, cycles=1,
+                                             record_phases=8, atol=1e-9), progress=False)
+    finally:
+        logger.removeHandler(handler)
+    again = names[len(n_first):]
+    # the log is seen: the observer of the chunk ends is keyed on n_step (Euler's step),
+    # so each new ω compiles it (the chunk and init may be in memory already from
+    # another test of this list size: they are the ones shared over ω)
+    assert "jit(observe)" in n_first and "jit(observe)" in again, (n_first, again)
+    assert "jit(chunk)" not in again and "jit(init)" not in again, again
+    assert second.integrator_max_stages.max() > 1  # RKC steps (Euler: one stage)
+    assert np.all(np.isfinite(second.data["G_storage_n"]))
+
+
 @pytest.mark.parametrize("dynamics,integrator", [("overdamped", "euler"),
                                                  ("overdamped", "rkc"),
                                                  ("underdamped", None)])

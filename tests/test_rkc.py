@@ -548,3 +548,57 @@ def test_next_toggle_finds_the_first_contact_change_of_a_motion(reference_packin
     # nothing approaching a change (no motion): none predicted
     same = jnp.asarray(overlaps(0.0))
     assert np.isinf(float(rkc.next_toggle(same, same, k, pl.mask)))
+
+
+def test_schedule_as_data_takes_the_steps_of_the_compiled_in_schedule(reference_packing):
+    """The engine's RKC program takes ``(n_step, Δt_eff, atol)`` as data
+    (:func:`rkc.shared`), so one compilation serves every ω and tolerance. A stretch
+    advanced by it at two frequencies and tolerances takes the steps of the stepper with
+    the schedule compiled in (:func:`rkc.rkc`): the same accepted and rejected steps and
+    evaluations, and the same end state up to rounding (XLA rewrites a division by a
+    constant as a product with its reciprocal, so the bits may differ). A schedule read
+    wrongly (Δt_eff for n_step, another atol) takes other steps. One compilation of
+    each."""
+    import jax
+    import jax.numpy as jnp
+
+    from jamshear import accumulate as A
+    from jamshear.dynamics.overdamped import ListParams, System
+
+    ref = reference_packing
+    L = ref["L"]
+    s0 = jnp.asarray(ref["positions"] / L)[None]
+    sysm = System(jnp.array([L]), jnp.asarray(ref["diameters"])[None], jnp.array([0.02]),
+                  jnp.ones(1), jnp.ones(1))
+    lp = ListParams(1.0, 0.3, 1024)
+    shared = rkc.shared(lp)
+    init = jax.jit(lambda s, y, sched: shared.init(s, y, sched=sched))
+    adv = jax.jit(lambda s, a, y, span, sched: shared.advance(s, a, y, span, True,
+                                                              sched=sched))
+    acc = A.init(1, s0.shape[1], lp.capacity, 5)
+
+    def one(tree):
+        return jax.tree.map(lambda a: a[0] if jnp.ndim(a) else a, tree)
+
+    for omega, atol in ((1e-3, 1e-8), (1e-2, 1e-9)):
+        n_step = R.oscillation(omega, 0.05, 1).steps_per_cycle
+        dt = 2 * math.pi / (omega * n_step)
+        span = n_step // 16
+        st = rkc.rkc(n_step, dt, lp, atol)
+        sched = jnp.asarray([n_step, dt, atol])
+        s_c, a_c, f_c = jax.jit(lambda s, a, y: st.advance(s, a, y, span, True))(
+            *one((st.init(s0, sysm), acc, sysm)))
+        s_d, a_d, f_d = adv(*one((init(s0, sysm, sched), acc, sysm)), span, sched)
+        assert not bool(f_c) and not bool(f_d)
+        for f in ("accepted", "rejected", "nfev", "max_stages"):
+            assert int(getattr(s_d, f)) == int(getattr(s_c, f)), (omega, f)
+        assert int(s_c.accepted) > 20
+        np.testing.assert_allclose(np.asarray(s_d.s), np.asarray(s_c.s), rtol=0, atol=1e-13)
+        for f in ("sum_sin", "sum_cos", "sum_diag"):
+            np.testing.assert_allclose(np.asarray(getattr(a_d, f)),
+                                       np.asarray(getattr(a_c, f)), rtol=1e-11, atol=1e-15)
+        np.testing.assert_array_equal(np.asarray(a_d.toggles), np.asarray(a_c.toggles))
+        wrong, _, _ = adv(*one((init(s0, sysm, sched), acc, sysm)), span,
+                          jnp.asarray([n_step, dt, 10 * atol]))
+        assert int(wrong.nfev) < int(s_c.nfev)  # a looser tolerance is seen
+    assert init._cache_size() == 1 and adv._cache_size() == 1

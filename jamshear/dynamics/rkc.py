@@ -67,6 +67,12 @@ the shear-aware test of :func:`jamshear.pairs.needs_rebuild`); every stage state
 ``Y_j`` is checked against the full skin, and a step that left it is rejected and
 halved, so every force evaluation sees every pair within its contact distance.
 
+Schedule: the engine's stepper (:func:`shared`) takes ``(n_step, Δt_eff, atol)`` as a
+traced argument ``sched`` of ``init`` and ``advance`` (:func:`schedule_values`), so one
+compiled program serves every ω and tolerance of a list size; :func:`rkc` given numbers
+compiles them in (tests, benchmarks). The two take the same steps; their states agree to
+rounding (XLA turns a division by a constant into a product with its reciprocal).
+
 Branches: the list rebuild is not a per-step branch but the body of an outer loop, whose
 inner loop runs the steps up to the next step that ends beyond half the skin (the
 steps then carry the list unchanged; as a per-step branch its outputs, the list, the
@@ -263,9 +269,33 @@ class Eval(NamedTuple):
 
 
 class Stepper(NamedTuple):
-    init: object
-    advance: object  # (state1, acc1, system1, nsteps, measure[, atol]) -> (state1, acc1,
-    #                  fault)
+    init: object  # (s0, system, step=0, sched=None) -> RKCState
+    advance: object  # (state1, acc1, system1, nsteps, measure, atol_=None, sched=None)
+    #                  -> (state1, acc1, fault)
+    # the run's (n_step, Δt_eff, atol) for :func:`shared` steppers, which take it as data
+    schedule: tuple | None = None
+
+
+def schedule_values(static, sched, atol_=None):
+    """``(n_step, Δt_eff, atol, ω, h_max)`` of a step loop: from ``sched`` (a traced
+    ``(3,)`` array ``[n_step, Δt_eff, atol]``: the program does not depend on the
+    schedule, so one compilation serves every ω and tolerance) or else the stepper's
+    own ``static`` ``(n_step, Δt_eff, atol)`` (Python numbers, constants of the
+    program); ``atol_`` overrides the tolerance. ``ω = 2π/(n_step Δt_eff)``, ``h_max =
+    n_step Δt_eff / MIN_STEPS_PER_CYCLE``."""
+    if sched is None:
+        n_step, dt_eff, atol = static
+        if n_step is None:
+            raise ValueError("this RKC stepper takes its schedule as data: pass sched="
+                             "[n_step, dt_eff, atol] (see rkc.shared)")
+        period = n_step * dt_eff
+        omega = 2.0 * np.pi / period
+    else:
+        n_step, dt_eff, atol = sched[0], sched[1], sched[2]
+        period = n_step * dt_eff
+        omega = 2.0 * jnp.pi / period
+    return (n_step, dt_eff, atol if atol_ is None else atol_, omega,
+            period / MIN_STEPS_PER_CYCLE)
 
 
 def evaluate(s, pairs, sys1: System, gamma) -> Eval:
@@ -312,7 +342,8 @@ def next_toggle(delta, delta_p, k, valid):
     return jnp.where(m < jnp.inf, k * m, jnp.inf)  # no 0 · inf at a chunk start (k = 0)
 
 
-def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int = S_MAX,
+def rkc(n_step: int | None, dt_eff: float | None, lp: ListParams, atol: float | None, *,
+        s_max: int = S_MAX,
         rho_scale: float = 1.0, rho_guard: bool = True, stage_contacts: bool = True,
         kink_lock="default", predict: bool = True, stage_fit: bool = True):
     """The RKC2 stepper of the run engine.
@@ -321,6 +352,8 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
       n_step, dt_eff: the run's phase grid (chunk ends are multiples of ``dt_eff``;
         ``θ = 2π u / n_step`` at grid position ``u``).
       lp: pair-list parameters; atol: absolute tolerance on positions [d0].
+        ``n_step``, ``dt_eff``, ``atol`` None: the schedule is data, given to every
+        ``init`` and ``advance`` call as ``sched`` (:func:`shared`, :func:`schedule_values`).
       s_max: stage cap; rho_scale, rho_guard, stage_contacts: for tests only (a
         deliberately wrong ρ, the rejection guard off, N_cc from step ends only);
         kink_lock: where in the toggle's stage bracket a retried step ends
@@ -329,20 +362,20 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
         stage_fit: shorten a step to one stage fewer where that is cheaper per unit
         time (:func:`fit_stages`).
     Returns:
-      :class:`Stepper`: ``init(s0 (B, N, 2), system) -> RKCState`` and the per-sample
-      ``advance(state1, acc1, system1, nsteps, measure)`` (no batch axis) that moves one
-      sample ``nsteps`` grid steps ahead in time (``nsteps Δt_eff``).
+      :class:`Stepper`: ``init(s0 (B, N, 2), system[, step, sched]) -> RKCState`` and the
+      per-sample ``advance(state1, acc1, system1, nsteps, measure[, atol_, sched])`` (no
+      batch axis) that moves one sample ``nsteps`` grid steps ahead in time
+      (``nsteps Δt_eff``).
     """
     kink_lock = KINK_LOCK if kink_lock == "default" else kink_lock
     stage_pairs = STAGE_PAIRS
     K = None  # set from the accumulators' shapes
     tab = jnp.asarray(coefficient_table(s_max))
-    period = n_step * dt_eff
-    omega = 2.0 * np.pi / period
-    h_max = period / MIN_STEPS_PER_CYCLE
+    static = (n_step, dt_eff, atol)
     cap_num = ((s_max - 1) ** 2 - 1) / 1.54
 
-    def init(s0, system: System, step=0):
+    def init(s0, system: System, step=0, sched=None):
+        n_step, dt_eff, _, _, h_max = schedule_values(static, sched)
         s0 = jnp.asarray(s0)
         step = jnp.asarray(step, jnp.int64)
         gamma = strain(step, n_step, system.gamma0)
@@ -359,7 +392,7 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
         lam, v = jax.lax.map(one, (s0, pairs, system, gamma))
         B = s0.shape[0]
         rho = jnp.maximum(RHO_SAFETY * rho_scale * lam, 1e-6)
-        h = jnp.full((B,), min(dt_eff, h_max), s0.dtype)  # not weak-typed: the chunk
+        h = jnp.full((B,), jnp.minimum(dt_eff, h_max), s0.dtype)  # not weak-typed: the chunk
         # would compile again for its own output (h strongly typed) on the second call
         zi = jnp.zeros((B,), jnp.int64)
         return RKCState(s0, pairs, step, h, rho, v, jnp.zeros((B,), jnp.int32),
@@ -367,11 +400,12 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
 
     init = jax.jit(init)
 
-    def advance(st, acc, sys1: System, nsteps, measure, atol_=None):
+    def advance(st, acc, sys1: System, nsteps, measure, atol_=None, sched=None):
         """One sample (no batch axis): ``st`` fields without B, ``acc`` likewise.
-        ``atol_`` (a traced scalar) overrides the stepper's ``atol``: one compilation
-        for several tolerances (tests)."""
-        tol = atol if atol_ is None else atol_
+        ``atol_`` (a traced scalar) overrides the stepper's ``atol``; ``sched`` (traced
+        ``[n_step, Δt_eff, atol]``) replaces the stepper's schedule
+        (:func:`schedule_values`)."""
+        n_step, dt_eff, tol, omega, h_max = schedule_values(static, sched, atol_)
         Kh = acc.sum_sin.shape[-1]
         # time τ since the chunk start as a (fractional) grid position u = u0 + τ/Δt_eff,
         # so phase and strain are jamshear.protocol's θ(u), γ(u); the chunk end is the
@@ -671,10 +705,22 @@ def rkc(n_step: int, dt_eff: float, lp: ListParams, atol: float, *, s_max: int =
 
 @functools.lru_cache(maxsize=16)
 def stepper(n_step: int, dt_eff: float, lp: ListParams, atol: float) -> Stepper:
-    """:func:`rkc` with default options, one per schedule (its jitted ``init`` is shared)."""
+    """:func:`rkc` with default options and the schedule as constants, one per schedule
+    (its jitted ``init`` is shared)."""
     return rkc(n_step, dt_eff, lp, atol)
 
 
+@functools.lru_cache(maxsize=16)
+def shared(lp: ListParams) -> Stepper:
+    """:func:`rkc` with default options whose schedule ``(n_step, Δt_eff, atol)`` is data
+    (``sched`` of ``init`` and ``advance``): one program per list size for every ω and
+    tolerance, so a sweep over ω, or a second frequency in a process, compiles neither
+    the chunk nor ``init`` again (3–5 s and 1–3 s at N = 256–1000 on this machine's
+    cores; docs/integrators.md, "Through the command line")."""
+    return rkc(None, None, lp, None)
+
+
 def from_config(n_step: int, dt_eff: float, lp: ListParams, config) -> Stepper:
-    """Factory used by :func:`jamshear.run` (``config`` is a ``RunConfig``)."""
-    return stepper(n_step, dt_eff, lp, config.atol)
+    """Factory used by :func:`jamshear.run` (``config`` is a ``RunConfig``): the
+    :func:`shared` stepper of the list with the run's schedule attached."""
+    return shared(lp)._replace(schedule=(float(n_step), float(dt_eff), float(config.atol)))
