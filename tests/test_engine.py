@@ -251,8 +251,8 @@ def test_rkc_runs_at_another_frequency_and_tolerance_compile_neither_chunk_nor_i
     try:
         with jax.log_compiles():
             # ω that no other test runs (n_step = 252, 239)
-            first = O.run(pk, O.make_config(0.01, 0.5006, samples=2, cycles=1,
-                                            record_phases=8), progress=False)
+            O.run(pk, O.make_config(0.01, 0.5006, samples=2, cycles=1, record_phases=8),
+                  progress=False)
             n_first = list(names)
             second = O.run(pk, O.make_config(0.01, 0.5258, samples=2, cycles=1,
                                              record_phases=8, atol=1e-9), progress=False)

@@ -30,6 +30,28 @@ def _run(pk, g0, omega, integrator="rkc", **kw):
     return R.run(pk, cfg, progress=False)
 
 
+def _sample(ref, gamma0):
+    """The reference packing as one sample at ``gamma0`` for the stepper itself:
+    ``(s0 (1, N, 2), System, ListParams)``."""
+    import jax.numpy as jnp
+
+    from jamshear.dynamics.overdamped import ListParams, System
+
+    L = ref["L"]
+    s0 = jnp.asarray(ref["positions"] / L)[None]
+    sysm = System(jnp.array([L]), jnp.asarray(ref["diameters"])[None],
+                  jnp.array([gamma0]), jnp.ones(1), jnp.ones(1))
+    return s0, sysm, ListParams(1.0, 0.3, 1024)
+
+
+def _unbatch(tree):
+    """The one sample of a batch of one (scalars, such as ``step``, stay)."""
+    import jax
+    import jax.numpy as jnp
+
+    return jax.tree.map(lambda a: a[0] if jnp.ndim(a) else a, tree)
+
+
 # ------------------------------------------------------------------ the method itself
 
 
@@ -349,14 +371,10 @@ def test_errors_fall_with_atol_at_the_stated_order(reference_packing):
     import jax.numpy as jnp
 
     from jamshear import accumulate as A
-    from jamshear.dynamics.overdamped import ListParams, System
 
     ref = reference_packing
     L = ref["L"]
-    s0 = jnp.asarray(ref["positions"] / L)[None]
-    sysm = System(jnp.array([L]), jnp.asarray(ref["diameters"])[None], jnp.array([0.01]),
-                  jnp.ones(1), jnp.ones(1))
-    lp = ListParams(1.0, 0.3, 1024)
+    s0, sysm, lp = _sample(ref, 0.01)
     omega = 1e-4
     n_step = R.oscillation(omega, 0.05, 1).steps_per_cycle
     dt = 2 * math.pi / (omega * n_step)
@@ -364,7 +382,7 @@ def test_errors_fall_with_atol_at_the_stated_order(reference_packing):
     st = rkc.rkc(n_step, dt, lp, 1e-8)
     state = st.init(s0, sysm)
     acc = A.init(1, s0.shape[1], lp.capacity, 5)
-    one = jax.tree.map(lambda a: a[0] if jnp.ndim(a) else a, (state, acc, sysm))
+    one = _unbatch((state, acc, sysm))
     f = jax.jit(lambda s, a, y, tol: st.advance(s, a, y, span, False, tol))
     tols = (1e-8, 1e-9, 1e-10)
     out = {tol: f(*one, jnp.asarray(tol)) for tol in (*tols, 1e-12)}
@@ -427,22 +445,16 @@ def _direct(ref, gamma0, n_frac, measure, atol=1e-8, **kw):
     cycle from rest through :func:`rkc.rkc` directly (``kw``: its test options):
     ``(state, accumulators, fault)`` of the sample."""
     import jax
-    import jax.numpy as jnp
 
     from jamshear import accumulate as A
-    from jamshear.dynamics.overdamped import ListParams, System
 
-    L = ref["L"]
-    s0 = jnp.asarray(ref["positions"] / L)[None]
-    sysm = System(jnp.array([L]), jnp.asarray(ref["diameters"])[None], jnp.array([gamma0]),
-                  jnp.ones(1), jnp.ones(1))
-    lp = ListParams(1.0, 0.3, 1024)
+    s0, sysm, lp = _sample(ref, gamma0)
     n_step = R.oscillation(1e-3, 0.05, 1).steps_per_cycle
     dt = 2 * math.pi / (1e-3 * n_step)
     st = rkc.rkc(n_step, dt, lp, atol, **kw)
     state = st.init(s0, sysm)
     acc = A.init(1, s0.shape[1], lp.capacity, 5)
-    one = jax.tree.map(lambda a: a[0] if jnp.ndim(a) else a, (state, acc, sysm))
+    one = _unbatch((state, acc, sysm))
     return jax.jit(lambda s, a, y: st.advance(s, a, y, n_step // n_frac, measure))(*one)
 
 
@@ -563,23 +575,14 @@ def test_schedule_as_data_takes_the_steps_of_the_compiled_in_schedule(reference_
     import jax.numpy as jnp
 
     from jamshear import accumulate as A
-    from jamshear.dynamics.overdamped import ListParams, System
 
-    ref = reference_packing
-    L = ref["L"]
-    s0 = jnp.asarray(ref["positions"] / L)[None]
-    sysm = System(jnp.array([L]), jnp.asarray(ref["diameters"])[None], jnp.array([0.02]),
-                  jnp.ones(1), jnp.ones(1))
-    lp = ListParams(1.0, 0.3, 1024)
+    s0, sysm, lp = _sample(reference_packing, 0.02)
     shared = rkc.shared(lp)
     init = jax.jit(lambda s, y, sched: shared.init(s, y, sched=sched))
     adv = jax.jit(lambda s, a, y, span, sched: shared.advance(s, a, y, span, True,
                                                               sched=sched))
     acc = A.init(1, s0.shape[1], lp.capacity, 5)
-
-    def one(tree):
-        return jax.tree.map(lambda a: a[0] if jnp.ndim(a) else a, tree)
-
+    one = _unbatch
     for omega, atol in ((1e-3, 1e-8), (1e-2, 1e-9)):
         n_step = R.oscillation(omega, 0.05, 1).steps_per_cycle
         dt = 2 * math.pi / (omega * n_step)
