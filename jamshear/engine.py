@@ -30,7 +30,6 @@ orders give the same numbers. Over several devices the sample axis is split with
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import importlib
 from typing import Callable, NamedTuple
@@ -82,26 +81,14 @@ class ChunkStepper(NamedTuple):
     (``order="steps"``). ``schedule``: ``(n_step, Δt_eff, atol)`` of a stepper that
     takes its schedule as data (RKC: :func:`jamshear.dynamics.rkc.shared`); its
     ``advance`` gets it as ``sched=`` (the chunk passes it as an argument, so one
-    compiled chunk serves every ω and tolerance) and ``init`` has it bound.
+    compiled chunk serves every ω and tolerance) and ``init`` has it bound
+    (``functools.partial``).
     """
 
     init: Callable
     advance: Callable
     adaptive: bool
     schedule: tuple | None = None
-
-
-@dataclasses.dataclass(frozen=True)
-class _BoundInit:
-    """``init(s0, system)`` of a stepper whose jitted ``init`` takes the schedule as a
-    traced ``sched`` (compared and hashed by its fields, like the rest of a
-    :class:`ChunkStepper`)."""
-
-    init: Callable
-    schedule: tuple
-
-    def __call__(self, s0, system: System):
-        return self.init(s0, system, sched=np.asarray(self.schedule, np.float64))
 
 
 def stepper_factory(name: str):
@@ -179,7 +166,8 @@ def chunk_stepper(n_step: int, dt_eff: float, lp: ListParams, config) -> ChunkSt
         sched = getattr(st, "schedule", None)
         if sched is None:
             return ChunkStepper(st.init, st.advance, True)
-        return ChunkStepper(_BoundInit(st.init, sched), st.advance, True, sched)
+        init = functools.partial(st.init, sched=np.asarray(sched, np.float64))
+        return ChunkStepper(init, st.advance, True, sched)
     return _fixed_step_cached(st, int(n_step))
 
 
@@ -223,20 +211,17 @@ def _chunk_fn(cs: ChunkStepper, order: str, mesh, measure):
     return chunk
 
 
-def _jit_measure_traced(cs: ChunkStepper, mesh=None):
+@functools.lru_cache(maxsize=16)
+def _jit_adaptive(advance, mesh=None):
     """Adaptive steppers compile for long (3–5 s at N = 256–1000): runs of the same list
-    size share one compilation (the stepper factory caches ``cs.advance``; a stepper
+    size share one compilation (the stepper factory caches ``advance``; a stepper
     that takes its schedule as data, RKC, shares it over every ω and tolerance too), and
     ``measure`` is an argument (per-sample values travel in the arguments), so the
     measured last cycle runs the program of the others, on one device and sharded alike
     (sharded, it had compiled a second program for it: ~4 s of a cold ``jamshear run``
-    at N = 1000)."""
-    return _jit_adaptive(cs._replace(init=None, schedule=None), mesh)
-
-
-@functools.lru_cache(maxsize=16)
-def _jit_adaptive(cs: ChunkStepper, mesh):
-    chunk = _chunk_fn(cs, "samples", mesh, None)
+    at N = 1000). Keyed on ``advance`` alone: ``init`` and the schedule are not part of
+    the program."""
+    chunk = _chunk_fn(ChunkStepper(None, advance, True), "samples", mesh, None)
     return jax.jit(chunk) if mesh is None else shard_over_batch(chunk, mesh)
 
 
@@ -271,7 +256,7 @@ def make_chunk(n_step: int, dt_eff: float, lp: ListParams, config, measure: bool
     if order not in ORDERS:
         raise ParameterError(f"order={order!r} is not one of {list(ORDERS)}")
     if cs.adaptive:
-        f = _jit_measure_traced(cs, mesh)
+        f = _jit_adaptive(cs.advance, mesh)
         extra = (np.asarray(bool(measure)),)
         if cs.schedule is not None:
             extra += (np.asarray(cs.schedule, np.float64),)

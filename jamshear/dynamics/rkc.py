@@ -283,17 +283,12 @@ def schedule_values(static, sched, atol_=None):
     own ``static`` ``(n_step, Δt_eff, atol)`` (Python numbers, constants of the
     program); ``atol_`` overrides the tolerance. ``ω = 2π/(n_step Δt_eff)``, ``h_max =
     n_step Δt_eff / MIN_STEPS_PER_CYCLE``."""
-    if sched is None:
-        n_step, dt_eff, atol = static
-        if n_step is None:
-            raise ValueError("this RKC stepper takes its schedule as data: pass sched="
-                             "[n_step, dt_eff, atol] (see rkc.shared)")
-        period = n_step * dt_eff
-        omega = 2.0 * np.pi / period
-    else:
-        n_step, dt_eff, atol = sched[0], sched[1], sched[2]
-        period = n_step * dt_eff
-        omega = 2.0 * jnp.pi / period
+    n_step, dt_eff, atol = static if sched is None else (sched[0], sched[1], sched[2])
+    if n_step is None:
+        raise ValueError("this RKC stepper takes its schedule as data: pass sched="
+                         "[n_step, dt_eff, atol] (see rkc.shared)")
+    period = n_step * dt_eff
+    omega = 2.0 * np.pi / period
     return (n_step, dt_eff, atol if atol_ is None else atol_, omega,
             period / MIN_STEPS_PER_CYCLE)
 
