@@ -370,11 +370,55 @@ def auto_chunk(S: int, N: int, adaptive: bool = False) -> int:
 
 def make_observe(n_step: int, dt_eff: float, lp: ListParams, config):
     """σ, contacts and energy flow at the current state, as the next step measures them
-    (host bookkeeping outside the loop; the stepped state is discarded). Returns a jitted
-    ``observe(state, system) -> (sigma (S,), contact (S, P), pairs, diag (S, 3))``, one
-    per stepper (the factories cache theirs), so a second run of the same shapes in a
-    process does not compile it again (~2 s at N = 1000)."""
+    (host bookkeeping outside the loop). Returns
+    ``observe(state, system) -> (sigma (S,), contact (S, P), pairs, diag (S, 3))``.
+
+    Overdamped runs (Euler and RKC): :func:`observe_overdamped`, whose programs take
+    the schedule as data and leave the list build to the host's jitted one (shared with
+    the steppers' ``init``), so neither a new ω nor a new integrator compiles a build
+    again. Other dynamics: one step of the stepper, whose state is discarded, jitted once
+    per stepper (the factories cache theirs)."""
+    if config.dynamics == "overdamped":
+        return functools.partial(observe_overdamped, lp=lp, n_step=float(n_step))
     return _jit_observe(stepper_factory(config.dynamics)(n_step, dt_eff, lp, config))
+
+
+def observe_overdamped(state, system: System, *, lp: ListParams, n_step: float):
+    """What the next overdamped step measures at ``state`` (batch ``S``), without the
+    step: the list is rebuilt for the samples that fail the shear-aware bound
+    (:func:`jamshear.pairs.needs_rebuild`, as :func:`overdamped.rebuild_if_needed`;
+    the build runs for the whole batch, the others keep theirs), then σ(θ_n) (Eq. 6)
+    and the contacts at the strain ``γ0 sin θ_n`` of grid position ``state.step``.
+    ``diag``: zeros (the overdamped state has no kinetic energy). Dispatches only: no
+    host wait."""
+    gamma, need = _observe_need(state.s, state.pairs, system, state.step, n_step,
+                                lp.r_cut, lp.skin)
+    built = lp.build(state.s, system.diameters, system.L, gamma, jit=True)
+    pairs = _observe_pairs(need, built, state.pairs)
+    sigma, contact = _observe_pass(state.s, pairs, system, gamma)
+    return sigma, contact, pairs, jnp.zeros(sigma.shape + (3,), sigma.dtype)
+
+
+@functools.partial(jax.jit, static_argnums=(5, 6))
+def _observe_need(s, pairs, system: System, step, n_step, r_cut, skin):
+    gamma = PR.strain(step, n_step, system.gamma0)
+    return gamma, P.needs_rebuild(pairs, s, system.L, gamma, r_cut, skin)
+
+
+@jax.jit
+def _observe_pairs(need, built, old):
+    built = built._replace(overflow=built.overflow | old.overflow)
+
+    def pick(b, o):
+        return jnp.where(need.reshape(need.shape + (1,) * (b.ndim - 1)), b, o)
+
+    return jax.tree.map(pick, built, old)
+
+
+@jax.jit
+def _observe_pass(s, pairs, system: System, gamma):
+    _, sigma, contact, _ = E.pair_pass_complex(s, pairs, system.L, gamma, system.k)
+    return sigma, contact
 
 
 @functools.lru_cache(maxsize=16)

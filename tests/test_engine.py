@@ -10,6 +10,7 @@ import pytest
 from jamshear import accumulate as A
 from jamshear import driver as DR
 from jamshear import engine as EN
+from jamshear import pairs as P
 from jamshear import oscillatory as O
 from jamshear import protocol as PR
 from jamshear.dynamics.overdamped import ListParams, System, overdamped
@@ -259,11 +260,13 @@ def test_rkc_runs_at_another_frequency_and_tolerance_compile_neither_chunk_nor_i
     finally:
         logger.removeHandler(handler)
     again = names[len(n_first):]
-    # the log is seen: the observer of the chunk ends is keyed on n_step (Euler's step),
-    # so each new ω compiles it (the chunk and init may be in memory already from
-    # another test of this list size: they are the ones shared over ω)
-    assert "jit(observe)" in n_first and "jit(observe)" in again, (n_first, again)
-    assert "jit(chunk)" not in again and "jit(init)" not in again, again
+    # the log is seen: the recorded phases' values are keyed on n_step, so each new ω
+    # compiles them (the others may be in memory already from another test of this
+    # list size: they are the ones shared over ω)
+    assert "jit(record_values)" in n_first and "jit(record_values)" in again, (n_first, again)
+    shared = {"jit(chunk)", "jit(init_rho)", "jit(build_fn)", "jit(strain_at)",
+              "jit(_observe_need)", "jit(_observe_pass)", "jit(_observe_pairs)"}
+    assert not shared & set(again), again
     assert second.integrator_max_stages.max() > 1  # RKC steps (Euler: one stage)
     assert np.all(np.isfinite(second.data["G_storage_n"]))
 
@@ -315,3 +318,31 @@ def test_gradients_pass_through_the_batched_step(batch):
     fd = float((f(s + h * v) - f(s - h * v)) / (2 * h))
     np.testing.assert_allclose(rev, fwd, rtol=ROUNDOFF_REL)
     np.testing.assert_allclose(rev, fd, rtol=1e-6)
+
+
+def test_overdamped_observer_measures_what_the_next_euler_step_measures(batch):
+    """The chunk-end observer of overdamped runs (:func:`engine.observe_overdamped`: the
+    host's shared list build, the schedule as data) against one Euler step's own
+    measurement at the same state (the stepper's ``StepAux``, its stepped state
+    discarded): σ, contacts and the list it steps with, bit for bit, at a strain off
+    the cycle end and with one sample moved past the skin so that only it is rebuilt."""
+    s, system, lp, cfg = batch
+    stepper = overdamped(N_STEP, DT, lp)
+    state = stepper.init(s, system)
+    # 7 steps into the cycle (γ ≠ 0); sample 2's disks moved by 0.6 skin each, in random
+    # directions (past the half-skin bound of the rebuild test)
+    u = np.random.default_rng(1).normal(size=(N, 2))
+    u = 0.6 * lp.skin * u / np.linalg.norm(u, axis=1, keepdims=True)
+    moved = state.s.at[2].add(u / system.L[2])
+    state = state._replace(s=moved, step=jnp.asarray(7, jnp.int64))
+    old = jax.device_get(EN._jit_observe(stepper)(state, system))
+    new = jax.device_get(EN.make_observe(N_STEP, DT, lp, cfg)(state, system))
+    need = np.asarray(jax.device_get(P.needs_rebuild(
+        state.pairs, state.s, system.L, PR.strain(7, N_STEP, system.gamma0), lp.r_cut,
+        lp.skin)))
+    assert need.tolist() == [False, False, True]  # the case is the one described
+    for a, b in zip(jax.tree.leaves(old[:3]), jax.tree.leaves(new[:3])):
+        np.testing.assert_array_equal(a, b)
+    # of the step's energy flow the observer's callers read the kinetic energy alone
+    # (the step's work and dissipation belong to the step, not to the state)
+    np.testing.assert_array_equal(old[3][:, 2], new[3][:, 2])

@@ -98,6 +98,13 @@ def _build_branch(lp: ListParams):
     return build
 
 
+@jax.jit
+def strain_at(step, n_step, gamma0):
+    """:func:`jamshear.protocol.strain` with ``n_step`` as data (one compiled program for
+    every schedule): ``γ0 sin θ`` at grid position ``step``, shape of ``gamma0``."""
+    return PR.strain(step, n_step, gamma0)
+
+
 def rebuild_if_needed(pairs: P.PairList, s, diameters, L, gamma, lp: ListParams,
                       per_pair=()):
     """One sample (``s (N, 2)``, pairs ``(P,)``, scalars ``L, γ``): the pair list rebuilt
@@ -143,12 +150,13 @@ def overdamped(n_step: int, dt_eff: float, lp: ListParams) -> Stepper:
     def init(s, system: System, step=0) -> OverdampedState:
         s = jnp.asarray(s)
         step = jnp.asarray(step, jnp.int64)
-        gamma = PR.strain(step, n_step, system.gamma0)
-        return OverdampedState(s, lp.build(s, system.diameters, system.L, gamma), step)
-
-    # jitted, as RKC's: eager, the list build's lax.map over samples was traced and
-    # compiled anew in every run (its closure is new each time)
-    init = jax.jit(init)
+        gamma = strain_at(step, float(n_step), system.gamma0)
+        # the host's jitted build (jamshear.pairs.build), one compiled program for every
+        # caller of a list size (this init, RKC's, the chunk-end observer), instead of a
+        # copy inlined in each: a build costs 1.6 s (dense) to 2.8 s (cells) to compile
+        # on one core at N = 256–1000 (docs/architecture.md, engine.py)
+        return OverdampedState(s, lp.build(s, system.diameters, system.L, gamma, jit=True),
+                               step)
 
     def step(state: OverdampedState, system: System, per_pair=()):
         gamma = PR.strain(state.step, n_step, system.gamma0)

@@ -115,7 +115,7 @@ import numpy as np
 from jamshear import accumulate as A
 from jamshear import energy as E
 from jamshear import pairs as P
-from jamshear.dynamics.overdamped import ListParams, System
+from jamshear.dynamics.overdamped import ListParams, System, strain_at
 from jamshear.protocol import phase, strain
 
 Array = jnp.ndarray
@@ -370,11 +370,19 @@ def rkc(n_step: int | None, dt_eff: float | None, lp: ListParams, atol: float | 
     cap_num = ((s_max - 1) ** 2 - 1) / 1.54
 
     def init(s0, system: System, step=0, sched=None):
-        n_step, dt_eff, _, _, h_max = schedule_values(static, sched)
         s0 = jnp.asarray(s0)
         step = jnp.asarray(step, jnp.int64)
-        gamma = strain(step, n_step, system.gamma0)
-        pairs = lp.build(s0, system.diameters, system.L, gamma)
+        n_step = schedule_values(static, sched)[0]
+        gamma = strain_at(step, n_step, system.gamma0)
+        # the host's jitted build, shared with the observer and Euler's init (one
+        # compiled program, not a copy inlined here: overdamped.init)
+        pairs = lp.build(s0, system.diameters, system.L, gamma, jit=True)
+        return init_rho(s0, pairs, system, step, gamma, sched)
+
+    @jax.jit
+    def init_rho(s0, pairs, system: System, step, gamma, sched):
+        """The state at ``s0`` on ``pairs``: ρ from RHO_ITERS_COLD power iterations."""
+        dt_eff, h_max = (schedule_values(static, sched)[i] for i in (1, 4))
         key = jax.random.PRNGKey(0)
         v0 = jax.random.normal(key, s0.shape[-2:], s0.dtype)
 
@@ -392,8 +400,6 @@ def rkc(n_step: int | None, dt_eff: float | None, lp: ListParams, atol: float | 
         zi = jnp.zeros((B,), jnp.int64)
         return RKCState(s0, pairs, step, h, rho, v, jnp.zeros((B,), jnp.int32),
                         zi + RHO_ITERS_COLD + 1, zi, zi, jnp.zeros((B,), jnp.int32))
-
-    init = jax.jit(init)
 
     def advance(st, acc, sys1: System, nsteps, measure, atol_=None, sched=None):
         """One sample (no batch axis): ``st`` fields without B, ``acc`` likewise.
