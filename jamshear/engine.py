@@ -44,6 +44,7 @@ from jamshear import energy as E
 from jamshear import pairs as P
 from jamshear import protocol as PR
 from jamshear.checks import ParameterError
+from jamshear.dynamics import overdamped as OD
 from jamshear.dynamics.overdamped import ListParams, System
 from jamshear.space import to_nonaffine
 
@@ -373,11 +374,11 @@ def make_observe(n_step: int, dt_eff: float, lp: ListParams, config):
     (host bookkeeping outside the loop). Returns
     ``observe(state, system) -> (sigma (S,), contact (S, P), pairs, diag (S, 3))``.
 
-    Overdamped runs (Euler and RKC): :func:`observe_overdamped`, whose programs take
-    the schedule as data and leave the list build to the host's jitted one (shared with
-    the steppers' ``init``), so neither a new ω nor a new integrator compiles a build
-    again. Other dynamics: one step of the stepper, whose state is discarded, jitted once
-    per stepper (the factories cache theirs)."""
+    Overdamped runs (Euler and RKC): :func:`observe_overdamped`, one program that takes
+    the schedule as data and also builds the steppers' first lists, so neither a new ω
+    nor a new integrator compiles it (and its list build) again. Other dynamics: one
+    step of the stepper, whose state is discarded, jitted once per stepper (the
+    factories cache theirs)."""
     if config.dynamics == "overdamped":
         return functools.partial(observe_overdamped, lp=lp, n_step=float(n_step))
     return _jit_observe(stepper_factory(config.dynamics)(n_step, dt_eff, lp, config))
@@ -385,40 +386,13 @@ def make_observe(n_step: int, dt_eff: float, lp: ListParams, config):
 
 def observe_overdamped(state, system: System, *, lp: ListParams, n_step: float):
     """What the next overdamped step measures at ``state`` (batch ``S``), without the
-    step: the list is rebuilt for the samples that fail the shear-aware bound
-    (:func:`jamshear.pairs.needs_rebuild`, as :func:`overdamped.rebuild_if_needed`;
-    the build runs for the whole batch, the others keep theirs), then σ(θ_n) (Eq. 6)
-    and the contacts at the strain ``γ0 sin θ_n`` of grid position ``state.step``.
-    ``diag``: zeros (the overdamped state has no kinetic energy). Dispatches only: no
-    host wait."""
-    gamma, need = _observe_need(state.s, state.pairs, system, state.step, n_step,
-                                lp.r_cut, lp.skin)
-    built = lp.build(state.s, system.diameters, system.L, gamma, jit=True)
-    pairs = _observe_pairs(need, built, state.pairs)
-    sigma, contact = _observe_pass(state.s, pairs, system, gamma)
-    return sigma, contact, pairs, jnp.zeros(sigma.shape + (3,), sigma.dtype)
-
-
-@functools.partial(jax.jit, static_argnums=(5, 6))
-def _observe_need(s, pairs, system: System, step, n_step, r_cut, skin):
-    gamma = PR.strain(step, n_step, system.gamma0)
-    return gamma, P.needs_rebuild(pairs, s, system.L, gamma, r_cut, skin)
-
-
-@jax.jit
-def _observe_pairs(need, built, old):
-    built = built._replace(overflow=built.overflow | old.overflow)
-
-    def pick(b, o):
-        return jnp.where(need.reshape(need.shape + (1,) * (b.ndim - 1)), b, o)
-
-    return jax.tree.map(pick, built, old)
-
-
-@jax.jit
-def _observe_pass(s, pairs, system: System, gamma):
-    _, sigma, contact, _ = E.pair_pass_complex(s, pairs, system.L, gamma, system.k)
-    return sigma, contact
+    step (:func:`jamshear.dynamics.overdamped.measure_state`: the list rebuilt for the
+    samples that fail the rebuild test, σ(θ_n) and the contacts), with ``diag`` zeros
+    (the overdamped state has no kinetic energy). The schedule is data, and the program
+    is the one that builds the steppers' first lists."""
+    sigma, contact, pairs, _ = OD.measure_state(state.s, state.pairs, system, state.step,
+                                                np.float64(n_step), lp=lp)
+    return sigma, contact, pairs, np.zeros(sigma.shape + (3,))
 
 
 @functools.lru_cache(maxsize=16)

@@ -264,8 +264,10 @@ def test_rkc_runs_at_another_frequency_and_tolerance_compile_neither_chunk_nor_i
     # compiles them (the others may be in memory already from another test of this
     # list size: they are the ones shared over ω)
     assert "jit(record_values)" in n_first and "jit(record_values)" in again, (n_first, again)
-    shared = {"jit(chunk)", "jit(init_rho)", "jit(build_fn)", "jit(strain_at)",
-              "jit(_observe_need)", "jit(_observe_pass)", "jit(_observe_pairs)"}
+    # the programs shared over ω: the chunk, RKC's start (ρ) and the chunk-end observer,
+    # which also builds the first lists (overdamped.measure_state); each is compiled in
+    # the first run unless another test of this list size compiled it before
+    shared = {"jit(chunk)", "jit(init_rho)", "jit(measure_state)"}
     assert not shared & set(again), again
     assert second.integrator_max_stages.max() > 1  # RKC steps (Euler: one stage)
     assert np.all(np.isfinite(second.data["G_storage_n"]))

@@ -18,6 +18,7 @@ from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jamshear import batching
 from jamshear import energy as E
@@ -98,13 +99,6 @@ def _build_branch(lp: ListParams):
     return build
 
 
-@jax.jit
-def strain_at(step, n_step, gamma0):
-    """:func:`jamshear.protocol.strain` with ``n_step`` as data (one compiled program for
-    every schedule): ``γ0 sin θ`` at grid position ``step``, shape of ``gamma0``."""
-    return PR.strain(step, n_step, gamma0)
-
-
 def rebuild_if_needed(pairs: P.PairList, s, diameters, L, gamma, lp: ListParams,
                       per_pair=()):
     """One sample (``s (N, 2)``, pairs ``(P,)``, scalars ``L, γ``): the pair list rebuilt
@@ -122,6 +116,52 @@ def rebuild_if_needed(pairs: P.PairList, s, diameters, L, gamma, lp: ListParams,
            jnp.asarray(gamma, s.dtype))
     pairs, per_pair = batching.cond(need, _build_branch(lp), lambda o: (o[0], o[1]), ops)
     return pairs, per_pair, need
+
+
+@partial(jax.jit, static_argnames="lp")
+def measure_state(s, pairs: P.PairList, system: System, step, n_step, *, lp: ListParams):
+    """What the next Euler step measures at a state, without the step: the pair list
+    rebuilt for the samples that fail the shear-aware bound (:func:`rebuild_if_needed`),
+    then σ(θ_n) (Eq. 6) and the contacts at ``γ = γ0 sin θ_n`` of grid position ``step``.
+    ``s (..., N, 2)``, ``pairs`` and ``system`` with the same leading axes; ``n_step`` is
+    data (``float64``), so one program serves every schedule. Returns ``(σ (...),
+    contact (..., P), pairs, γ (...))``.
+
+    One program per list size for the steppers' ``init`` (given :func:`unbuilt_list`)
+    and the engine's chunk-end observer: each program that inlines a list build compiles
+    it again (1.4–2.8 s on one core at N = 256–1000; docs/architecture.md, engine.py)."""
+    gamma = PR.strain(step, n_step, system.gamma0)
+    pairs, _, _ = maybe_rebuild(pairs, s, system, gamma, lp)
+    _, sigma, contact, _ = E.pair_pass_complex(s, pairs, system.L, gamma, system.k)
+    return sigma, contact, pairs, gamma
+
+
+def unbuilt_list(s, capacity: int) -> P.PairList:
+    """A placeholder list for ``s (..., N, 2)`` that fails the rebuild test everywhere
+    (its build strain is 1e30), so that :func:`measure_state` builds the real one; the
+    fields have the dtypes of a built list (one compiled program for both)."""
+    batch = s.shape[:-2]
+    zi = np.zeros(batch + (capacity,), np.int32)  # NumPy: no eager device operations
+    return P.PairList(zi, zi, np.zeros(batch + (capacity,), bool),
+                      np.zeros(batch + (capacity,), s.dtype), s,
+                      np.full(batch, 1e30, s.dtype), np.zeros(batch, np.int32),
+                      np.zeros(batch, bool))
+
+
+def as_step(step):
+    """A grid position as an int64 array (NumPy for a number: no eager device operation)."""
+    return step.astype(jnp.int64) if isinstance(step, jax.Array) else np.int64(step)
+
+
+def initial_list(s, system: System, step, n_step, lp: ListParams):
+    """The list of the steppers' ``init``: :func:`measure_state` from
+    :func:`unbuilt_list` (``step``: an int64 array, ``n_step`` a number or float64
+    array). Returns ``(pairs, γ)``."""
+    if not isinstance(n_step, jax.Array):
+        n_step = np.float64(n_step)
+    _, _, pairs, gamma = measure_state(s, unbuilt_list(s, lp.capacity), system, step,
+                                       n_step, lp=lp)
+    return pairs, gamma
 
 
 def maybe_rebuild(pairs: P.PairList, s, system: System, gamma, lp: ListParams,
@@ -149,14 +189,10 @@ def overdamped(n_step: int, dt_eff: float, lp: ListParams) -> Stepper:
 
     def init(s, system: System, step=0) -> OverdampedState:
         s = jnp.asarray(s)
-        step = jnp.asarray(step, jnp.int64)
-        gamma = strain_at(step, float(n_step), system.gamma0)
-        # the host's jitted build (jamshear.pairs.build), one compiled program for every
-        # caller of a list size (this init, RKC's, the chunk-end observer), instead of a
-        # copy inlined in each: a build costs 1.6 s (dense) to 2.8 s (cells) to compile
-        # on one core at N = 256–1000 (docs/architecture.md, engine.py)
-        return OverdampedState(s, lp.build(s, system.diameters, system.L, gamma, jit=True),
-                               step)
+        step = as_step(step)
+        # the list from the program of the chunk-end observer (one build compiled for
+        # both, not one inlined here too: measure_state)
+        return OverdampedState(s, initial_list(s, system, step, n_step, lp)[0], step)
 
     def step(state: OverdampedState, system: System, per_pair=()):
         gamma = PR.strain(state.step, n_step, system.gamma0)

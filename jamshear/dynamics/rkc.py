@@ -115,7 +115,7 @@ import numpy as np
 from jamshear import accumulate as A
 from jamshear import energy as E
 from jamshear import pairs as P
-from jamshear.dynamics.overdamped import ListParams, System, strain_at
+from jamshear.dynamics.overdamped import ListParams, System, as_step, initial_list
 from jamshear.protocol import phase, strain
 
 Array = jnp.ndarray
@@ -371,12 +371,10 @@ def rkc(n_step: int | None, dt_eff: float | None, lp: ListParams, atol: float | 
 
     def init(s0, system: System, step=0, sched=None):
         s0 = jnp.asarray(s0)
-        step = jnp.asarray(step, jnp.int64)
-        n_step = schedule_values(static, sched)[0]
-        gamma = strain_at(step, n_step, system.gamma0)
-        # the host's jitted build, shared with the observer and Euler's init (one
-        # compiled program, not a copy inlined here: overdamped.init)
-        pairs = lp.build(s0, system.diameters, system.L, gamma, jit=True)
+        step = as_step(step)
+        # the list from the chunk-end observer's program, shared with Euler's init (one
+        # build compiled for all three: overdamped.measure_state)
+        pairs, gamma = initial_list(s0, system, step, schedule_values(static, sched)[0], lp)
         return init_rho(s0, pairs, system, step, gamma, sched)
 
     @jax.jit
