@@ -324,15 +324,16 @@ def test_gradients_pass_through_the_batched_step(batch):
 
 def test_overdamped_observer_measures_what_the_next_euler_step_measures(batch):
     """The chunk-end observer of overdamped runs (:func:`engine.observe_overdamped`: the
-    host's shared list build, the schedule as data) against one Euler step's own
-    measurement at the same state (the stepper's ``StepAux``, its stepped state
-    discarded): σ, contacts and the list it steps with, bit for bit, at a strain off
-    the cycle end and with one sample moved past the skin so that only it is rebuilt."""
+    program that also builds the first lists, the schedule as data) against one Euler
+    step's own measurement at the same state (the stepper's ``StepAux``, its stepped
+    state discarded): σ, contacts, the list it steps with and the kinetic energy, bit for
+    bit, at a strain off the cycle end and with one sample moved past the skin so that
+    only it is rebuilt."""
     s, system, lp, cfg = batch
     stepper = overdamped(N_STEP, DT, lp)
     state = stepper.init(s, system)
     # 7 steps into the cycle (γ ≠ 0); sample 2's disks moved by 0.6 skin each, in random
-    # directions (past the half-skin bound of the rebuild test)
+    # directions (past the rebuild bound: 2 (1 + |γ|) u ≥ skin)
     u = np.random.default_rng(1).normal(size=(N, 2))
     u = 0.6 * lp.skin * u / np.linalg.norm(u, axis=1, keepdims=True)
     moved = state.s.at[2].add(u / system.L[2])

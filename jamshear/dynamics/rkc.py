@@ -364,7 +364,6 @@ def rkc(n_step: int | None, dt_eff: float | None, lp: ListParams, atol: float | 
     """
     kink_lock = KINK_LOCK if kink_lock == "default" else kink_lock
     stage_pairs = STAGE_PAIRS
-    K = None  # set from the accumulators' shapes
     tab = jnp.asarray(coefficient_table(s_max))
     static = (n_step, dt_eff, atol)
     cap_num = ((s_max - 1) ** 2 - 1) / 1.54
