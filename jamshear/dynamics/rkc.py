@@ -704,7 +704,7 @@ def rkc(n_step: int | None, dt_eff: float | None, lp: ListParams, atol: float | 
 @functools.lru_cache(maxsize=16)
 def stepper(n_step: int, dt_eff: float, lp: ListParams, atol: float) -> Stepper:
     """:func:`rkc` with default options and the schedule as constants, one per schedule
-    (its jitted ``init`` is shared)."""
+    (its ``init`` programs are shared)."""
     return rkc(n_step, dt_eff, lp, atol)
 
 

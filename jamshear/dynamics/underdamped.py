@@ -172,7 +172,10 @@ def underdamped(n_step: int, dt_eff: float, lp: ListParams, mass: float = 1.0,
         p = jnp.zeros_like(s) if p is None else jnp.asarray(p, s.dtype)
         return UnderdampedState(s, pairs, step, p)
 
-    init = jax.jit(init)  # as overdamped's: one compilation per stepper, not per run
+    # one compilation per stepper, not per run (eager, the build's lax.map over the
+    # samples was traced anew in every run); the overdamped steppers take their first
+    # list from overdamped.measure_state instead
+    init = jax.jit(init)
 
     def step(state: UnderdampedState, system: System, per_pair=()):
         g0 = system.gamma0
