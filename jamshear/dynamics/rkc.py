@@ -96,7 +96,12 @@ Observables on variable steps (per accepted step from ``t_a`` to ``t_b``; docs/i
   order; on equal steps its sum over a cycle is the trapezoid's, spectrally accurate);
   the first step of a chunk is a trapezoid. The sums carry the weight ``h / Δt_eff``
   per unit so that :func:`jamshear.analysis.moduli.harmonics_from_sums` with ``n_step``
-  grid points gives the integrals. ``W − D = ΔU`` holds to the quadrature error.
+  grid points gives the integrals. ``W − D = ΔU`` holds to the quadrature error. The
+  measured cycle's (N, 2)- and (P,)-sized sums (trajectory, per-pair stress) add each
+  accepted point once, with the weight it gathers over the three steps that use it
+  (``α_b`` of the step it ends, ``α_a`` of the next, ``α_p`` of the one after; a chunk's
+  last two points at its end): one update per step instead of three, the same sums up
+  to rounding (3 % less time per measured step at N = 1000, ω = 1e-5).
 * N_cc: the contact state is read at *every stage* ``Y_0 … Y_s`` (the force evaluation
   returns it for free), and the toggles along that chain of an accepted step are
   committed; a contact that opens and closes between two stages of one step is lost,
@@ -439,6 +444,8 @@ def rkc(n_step: int | None, dt_eff: float | None, lp: ListParams, atol: float | 
             u_p: Array
             have_p: Array  # False at a chunk start: the first step is a trapezoid
             need: Array  # the list fails half the skin at st.s: rebuild before the next step
+            pend_p: Array  # measured sums: the weight gathered so far by the point t_p
+            pend_a: Array  # and by t_a (added once, when t_p's last step is taken)
 
         ev0 = evaluate(st.s, st.pairs, sys1, gamma_at(u0))
         c0 = C(st._replace(nfev=st.nfev + 1), jnp.zeros((), st.s.dtype), ev0,
@@ -446,7 +453,8 @@ def rkc(n_step: int | None, dt_eff: float | None, lp: ListParams, atol: float | 
                jnp.asarray(False), jnp.asarray(False), jnp.zeros_like(ev0.sigma),
                jnp.zeros_like(ev0.f2), jnp.zeros_like(ev0.psig),
                jnp.zeros_like(ev0.delta), st.s, u0, jnp.asarray(False),
-               P.needs_rebuild(st.pairs, st.s, sys1.L, ev0.gamma, lp.r_cut, 0.5 * lp.skin))
+               P.needs_rebuild(st.pairs, st.s, sys1.L, ev0.gamma, lp.r_cut, 0.5 * lp.skin),
+               jnp.zeros((), st.s.dtype), jnp.zeros((), st.s.dtype))
 
         def cond(c):
             return ~(c.done | c.fault | c.st.pairs.overflow)
@@ -640,12 +648,9 @@ def rkc(n_step: int | None, dt_eff: float | None, lp: ListParams, atol: float | 
 
             def measured(sub):  # the measured cycle's trajectory, pair and contact sums
                 a = acc._replace(**dict(zip(MEASURED, sub)))
-                a = A.update_trajectory_weighted(a, sys1.L * c.s_p, sp, cp, wp)
-                a = A.update_trajectory_weighted(a, sys1.L * y0, sa, ca, wa)
-                a = A.update_trajectory_weighted(a, sys1.L * ys, sb, cb, wb)
-                a = A.update_pair_stress(a, wp * psig_p, sp[0], cp[0])
-                a = A.update_pair_stress(a, wa * ev.psig, sa[0], ca[0])
-                a = A.update_pair_stress(a, wb * eb.psig, sb[0], cb[0])
+                w_p = c.pend_p + wp  # t_p's last use: its whole weight, added once
+                a = A.update_trajectory_weighted(a, sys1.L * c.s_p, sp, cp, w_p)
+                a = A.update_pair_stress(a, w_p * psig_p, sp[0], cp[0])
                 a = a._replace(toggles=a.toggles + tog, prev_contact=eb.contact)
                 return tuple(getattr(a, f) for f in MEASURED)
 
@@ -687,7 +692,10 @@ def rkc(n_step: int | None, dt_eff: float | None, lp: ListParams, atol: float | 
             # stays at y0, which passed that test before the step (or the list was just
             # built there), so only an accepted end can need a rebuild
             need = accept & (drift_b >= 0.5 * lp.skin)
-            return c._replace(st=st, tau=jnp.where(accept, tau_b, c.tau), ev=ev,
+            keep_m = accept if isinstance(measure, bool) else accept & measure
+            pend = dict(pend_p=jnp.where(keep_m, c.pend_a + wa, c.pend_p),
+                        pend_a=jnp.where(keep_m, wb, c.pend_a))
+            return c._replace(st=st, tau=jnp.where(accept, tau_b, c.tau), ev=ev, **pend,
                               err_prev=jnp.where(accept, jnp.maximum(err, 1e-10),
                                                  c.err_prev),
                               h_prev=jnp.where(accept, h, c.h_prev), acc=acc,
@@ -695,8 +703,24 @@ def rkc(n_step: int | None, dt_eff: float | None, lp: ListParams, atol: float | 
                               rejected=~accept, need=need, **prev)
 
         c = jax.lax.while_loop(cond, rebuild_then_steps, c0)
+        acc = c.acc
+        if not (isinstance(measure, bool) and not measure):
+            def flush(sub):  # the chunk's last two points, with the weight they gathered
+                a = acc._replace(**dict(zip(MEASURED, sub)))
+                sp, cp = A.harmonic_weights(phase(c.u_p, n_step), Kh)
+                sb, cb = A.harmonic_weights(phase(u_at(c.tau), n_step), Kh)
+                a = A.update_trajectory_weighted(a, sys1.L * c.s_p, sp, cp, c.pend_p)
+                a = A.update_trajectory_weighted(a, sys1.L * c.st.s, sb, cb, c.pend_a)
+                a = A.update_pair_stress(a, c.pend_p * c.psig_p, sp[0], cp[0])
+                a = A.update_pair_stress(a, c.pend_a * c.ev.psig, sb[0], cb[0])
+                return tuple(getattr(a, f) for f in MEASURED)
+
+            sub = tuple(getattr(acc, f) for f in MEASURED)
+            sub = flush(sub) if isinstance(measure, bool) else jax.lax.cond(
+                measure, flush, lambda x: x, sub)
+            acc = acc._replace(**dict(zip(MEASURED, sub)))
         out = c.st._replace(step=st.step + nsteps)
-        return out, c.acc, c.fault
+        return out, acc, c.fault
 
     return Stepper(init, advance)
 
