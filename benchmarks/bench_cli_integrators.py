@@ -83,6 +83,8 @@ def main() -> None:
     ap.add_argument("--code", help="checkout whose jamshear runs (default: the installed one)")
     ap.add_argument("--same-process", action="store_true",
                     help="all commands in one process (jamshear.cli.main), in the order given")
+    ap.add_argument("--atol", type=float, help="--atol of the rkc calls (default: its default)")
+    ap.add_argument("--keep", help="copy the run files of the last call of each integrator here")
     ap.add_argument("--json", help="write the rows here")
     args = ap.parse_args()
     packing = str(Path(args.packing).resolve())
@@ -99,7 +101,8 @@ def main() -> None:
             return ["run", packing, "--samples", args.sample, "--gamma0", str(args.gamma0),
                     "--omega", str(args.omega), "--cycles", str(args.cycles),
                     "--integrator", integ, "--out", str(tmp / f"{integ}.h5"),
-                    "--overwrite", "--quiet"]
+                    "--overwrite", "--quiet"] + (
+                        ["--atol", str(args.atol)] if integ == "rkc" and args.atol else [])
 
         if args.same_process:
             calls = [argv(integ) for kind in args.calls for integ in args.integrators]
@@ -116,9 +119,15 @@ def main() -> None:
                 r = call(argv(integ), env, cwd=tmp)
                 rows.append(dict(integrator=integ, call=kind, **{k: round(v, 2) for k, v in r.items()}))
                 print(json.dumps(rows[-1]), flush=True)
+        if args.keep:
+            import shutil
+
+            Path(args.keep).mkdir(parents=True, exist_ok=True)
+            for integ in args.integrators:
+                shutil.copy(tmp / f"{integ}.h5", Path(args.keep) / f"{integ}.h5")
     head = dict(packing=args.packing, sample=args.sample, omega=args.omega,
                 gamma0=args.gamma0, cycles=args.cycles, code=args.code,
-                same_process=args.same_process, load=os.getloadavg()[0])
+                same_process=args.same_process, atol=args.atol, load=os.getloadavg()[0])
     for kind in args.calls:
         w = {r["integrator"]: r["wall"] for r in rows if r["call"] == kind}
         if "rkc" in w and "euler" in w:

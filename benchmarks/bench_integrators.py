@@ -30,6 +30,11 @@ printed (``compile_s``; the chunks of one (packing, ω) are shared by its amplit
     python benchmarks/bench_integrators.py --packing ref prepare:1000 \\
         --omega 1e-2 1e-3 1e-4 1e-5 --gamma0 0.01 0.08 --json rows.json
 
+``--measure`` times the program of the measured cycle instead, for both integrators: the
+last cycle of every run (the whole of a one-cycle run), which also adds the trajectory's
+Fourier sums, the per-pair stress and the contact toggles at every step (Euler) or
+accepted step (RKC). Their errors are the same (the steps do not change).
+
 ``--paired R`` times the last cycle R more times (rerun from its start), each right after
 an Euler stretch of ``--euler-steps`` steps, and reports the median of the paired ratios
 (``wall_ratio_paired``). Give the stretch about the RKC cycle's duration (e.g. 300 000
@@ -121,14 +126,15 @@ def setup(packing, g0):
 
 
 _CHUNKS: dict = {}
+MEASURE = False  # --measure: time the measured cycle's program (both integrators)
 
 
 def chunk_for(cfg, n, dte, lp):
     """The engine's chunk, one per (integrator, schedule, list, atol) in this process;
     the first call's time (compilation) is kept in ``compile_s``."""
-    key = (cfg.integrator, n, dte, lp, cfg.atol)
+    key = (cfg.integrator, n, dte, lp, cfg.atol, MEASURE)
     if key not in _CHUNKS:
-        _CHUNKS[key] = [R._make_chunk(n, dte, lp, cfg, False), None]
+        _CHUNKS[key] = [R._make_chunk(n, dte, lp, cfg, MEASURE), None]
     return _CHUNKS[key]
 
 
@@ -259,7 +265,8 @@ def bench_row(packing, g0, omega, args, spec="ref"):
                                             args.atol)
     te2, _, _ = euler_step_time(s0, system, lp, omega, 0.05, args.euler_steps)
     te = min(te1, te2)
-    row = dict(N=N, gamma0=g0, omega=omega, n_step=n, euler_us_per_step=te * 1e6,
+    row = dict(N=N, gamma0=g0, omega=omega, n_step=n, measure=MEASURE,
+               euler_us_per_step=te * 1e6,
                euler_s_per_cycle=te * n, rkc_s_per_cycle=wall, rkc_fev_per_cycle=nfev,
                rkc_accepted=stats["accepted"], rkc_rejected=stats["rejected"],
                rkc_max_stages=stats["max_stages"], fev_ratio=n / nfev,
@@ -426,8 +433,12 @@ def main():
     ap.add_argument("--paired", type=int, default=0, metavar="R",
                     help="also time the last cycle R more times, each right after an Euler "
                          "stretch, and report the median paired ratio (wall_ratio_paired)")
+    ap.add_argument("--measure", action="store_true",
+                    help="time the measured cycle's program (module docstring)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
+    global MEASURE
+    MEASURE = args.measure
     print(f"# load: {os.getloadavg()}", flush=True)
     rows = []
     for spec in args.packing:
