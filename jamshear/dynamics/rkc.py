@@ -467,6 +467,12 @@ def rkc(n_step: int | None, dt_eff: float | None, lp: ListParams, atol: float | 
             the step's local error [d0], ``(N, 2)``."""
             return sys1.L * (12.0 * (y0 - ys) + 6.0 * h * (f0 + fb)) / 15.0
 
+        def add_point(a, s_pt, sin_k, cos_k, w, psig):
+            """One accepted point's measured sums with weight ``w``: the trajectory at
+            fractional positions ``s_pt (N, 2)`` and the per-pair stress ``psig (P,)``."""
+            a = A.update_trajectory_weighted(a, sys1.L * s_pt, sin_k, cos_k, w)
+            return A.update_pair_stress(a, w * psig, sin_k[0], cos_k[0])
+
         def rebuild(ops):
             """A list valid to half the skin at the step start (per-pair sums follow
             their pairs), the force evaluation redone with it; only what it changes goes
@@ -648,16 +654,15 @@ def rkc(n_step: int | None, dt_eff: float | None, lp: ListParams, atol: float | 
 
             def measured(sub):  # the measured cycle's trajectory, pair and contact sums
                 a = acc._replace(**dict(zip(MEASURED, sub)))
-                w_p = c.pend_p + wp  # t_p's last use: its whole weight, added once
-                a = A.update_trajectory_weighted(a, sys1.L * c.s_p, sp, cp, w_p)
-                a = A.update_pair_stress(a, w_p * psig_p, sp[0], cp[0])
+                # t_p's last use: its whole weight, added once
+                a = add_point(a, c.s_p, sp, cp, c.pend_p + wp, psig_p)
                 a = a._replace(toggles=a.toggles + tog, prev_contact=eb.contact)
                 return tuple(getattr(a, f) for f in MEASURED)
 
+            keep_m = accept if isinstance(measure, bool) else accept & measure
             if not (isinstance(measure, bool) and not measure):
                 sub = tuple(getattr(acc, f) for f in MEASURED)
-                keep = accept if isinstance(measure, bool) else accept & measure
-                sub = jax.lax.cond(keep, measured, lambda x: x, sub)
+                sub = jax.lax.cond(keep_m, measured, lambda x: x, sub)
                 acc = acc._replace(**dict(zip(MEASURED, sub)))
 
             # an error far above the tolerance: possibly an unstable mode (ρ too small);
@@ -692,7 +697,6 @@ def rkc(n_step: int | None, dt_eff: float | None, lp: ListParams, atol: float | 
             # stays at y0, which passed that test before the step (or the list was just
             # built there), so only an accepted end can need a rebuild
             need = accept & (drift_b >= 0.5 * lp.skin)
-            keep_m = accept if isinstance(measure, bool) else accept & measure
             pend = dict(pend_p=jnp.where(keep_m, c.pend_a + wa, c.pend_p),
                         pend_a=jnp.where(keep_m, wb, c.pend_a))
             return c._replace(st=st, tau=jnp.where(accept, tau_b, c.tau), ev=ev, **pend,
@@ -709,10 +713,8 @@ def rkc(n_step: int | None, dt_eff: float | None, lp: ListParams, atol: float | 
                 a = acc._replace(**dict(zip(MEASURED, sub)))
                 sp, cp = A.harmonic_weights(phase(c.u_p, n_step), Kh)
                 sb, cb = A.harmonic_weights(phase(u_at(c.tau), n_step), Kh)
-                a = A.update_trajectory_weighted(a, sys1.L * c.s_p, sp, cp, c.pend_p)
-                a = A.update_trajectory_weighted(a, sys1.L * c.st.s, sb, cb, c.pend_a)
-                a = A.update_pair_stress(a, c.pend_p * c.psig_p, sp[0], cp[0])
-                a = A.update_pair_stress(a, c.pend_a * c.ev.psig, sb[0], cb[0])
+                a = add_point(a, c.s_p, sp, cp, c.pend_p, c.psig_p)
+                a = add_point(a, c.st.s, sb, cb, c.pend_a, c.ev.psig)
                 return tuple(getattr(a, f) for f in MEASURED)
 
             sub = tuple(getattr(acc, f) for f in MEASURED)
