@@ -605,3 +605,55 @@ def test_schedule_as_data_takes_the_steps_of_the_compiled_in_schedule(reference_
                           jnp.asarray([n_step, dt, 10 * atol]))
         assert int(wrong.nfev) < int(s_c.nfev)  # a looser tolerance is seen
     assert init._cache_size() == 1 and adv._cache_size() == 1
+
+
+def test_step_log_accounts_for_every_step_and_leaves_the_numbers(reference_packing):
+    """``rkc(..., log=StepLog())`` records every step (one record per accepted or
+    rejected step, in order): its accepted steps tile the chunk's time, their stages,
+    the ρ probes, the rebuilds and the chunk's first evaluation add up to the stepper's
+    own evaluation counter, their toggles to the measured cycle's, every accepted error
+    is within the tolerance; and the logged run's state and sums are bit-equal to the
+    unlogged one's (the host callback observes, it does not change the program's
+    arithmetic)."""
+    import jax
+    import jax.numpy as jnp
+
+    from jamshear import accumulate as A
+
+    s0, sysm, lp = _sample(reference_packing, 0.01)
+    omega = 1e-2
+    n_step = R.oscillation(omega, 0.05, 1).steps_per_cycle
+    dt = 2 * math.pi / (omega * n_step)
+    span = n_step // 4
+    log = rkc.StepLog()
+    runs = {}
+    for name, kw in (("plain", {}), ("logged", {"log": log})):
+        st = rkc.rkc(n_step, dt, lp, 1e-8, **kw)
+        state = st.init(s0, sysm)
+        acc = A.init(1, s0.shape[1], lp.capacity, 5)
+        one = _unbatch((state, acc, sysm))
+        runs[name] = jax.block_until_ready(
+            jax.jit(lambda s, a, y, st=st: st.advance(s, a, y, span, True))(*one))
+        start = one[0]
+    (p_st, p_acc, _), (l_st, l_acc, fault) = runs["plain"], runs["logged"]
+    assert not bool(fault)
+    for x, y in zip(jax.tree.leaves((p_st, p_acc)), jax.tree.leaves((l_st, l_acc))):
+        assert bool(jnp.array_equal(x, y))
+    t = log.table()
+    acc_m = t["accepted"] > 0
+    n_acc = int(l_st.accepted - start.accepted)
+    n_rej = int(l_st.rejected - start.rejected)
+    assert len(t["h"]) == n_acc + n_rej and int(acc_m.sum()) == n_acc
+    assert math.isclose(float(t["h"][acc_m].sum()), span * dt, rel_tol=1e-12)
+    ends = t["t"][acc_m] + t["h"][acc_m]  # each accepted step starts where the last ended
+    np.testing.assert_allclose(t["t"][acc_m][1:], ends[:-1], rtol=1e-13, atol=1e-9)
+    assert np.all(t["err"][acc_m] <= 1.0)
+    fev = int(l_st.nfev - start.nfev)
+    counted = int(t["stages"].sum() + t["probe"].sum()) + 1  # + the chunk's first
+    rebuilds = int(t["rebuild"].sum())
+    # a rebuild flagged by the chunk's last step happens at the next chunk's start
+    assert counted + rebuilds - 1 <= fev <= counted + rebuilds, (fev, counted, rebuilds)
+    # (this quarter cycle needs no rebuild, so the per-pair toggles, which a rebuild
+    # drops for the pairs that leave the list, are all still there)
+    assert rebuilds == 0
+    assert int(t["toggles"][acc_m].sum()) == int(jnp.sum(l_acc.toggles)) > 0

@@ -281,6 +281,46 @@ class Stepper(NamedTuple):
     schedule: tuple | None = None
 
 
+# the fields of one record of a step log (``rkc(..., log=...)``, :class:`StepLog`)
+STEP_LOG_FIELDS = (
+    "t",  # time of the step's start since the run's start [τ0]
+    "h",  # step taken [τ0]
+    "stages",  # s (force evaluations of the step)
+    "err",  # error norm / atol (≤ 1: accepted)
+    "accepted",  # 1 accepted, 0 rejected
+    "cut",  # ended at a predicted contact change (next_toggle)
+    "retry",  # the step before it was rejected
+    "toggles",  # pair contact toggles seen along the step's stages
+    "clipped",  # shortened to end on (or halve the way to) the chunk's end
+    "h_proposed",  # the controller's step before the stage cap, cut and clip [τ0]
+    "rho",  # stiffness bound ρ [1/τ0]
+    "probe",  # power iterations of ρ after the step (force evaluations)
+    "rebuild",  # the accepted step ends beyond half the skin (a list rebuild follows)
+)
+
+
+class StepLog:
+    """Host-side collector of an RKC step log: pass it as ``rkc(..., log=StepLog())``
+    and read :meth:`table` after the chunks have run (``block_until_ready``). The
+    records arrive from a host callback, sorted here by their time and acceptance (a
+    rejected step and its retry share their start)."""
+
+    def __init__(self):
+        self.records = []
+
+    def __call__(self, rec):
+        self.records.append(np.asarray(rec, np.float64))
+
+    def table(self) -> dict:
+        """``{field: (n_steps,) array}`` of :data:`STEP_LOG_FIELDS`, in step order."""
+        if not self.records:
+            return {f: np.zeros(0) for f in STEP_LOG_FIELDS}
+        a = np.stack(self.records)
+        i = STEP_LOG_FIELDS.index
+        order = np.lexsort((a[:, i("accepted")], a[:, i("t")]))
+        return {f: a[order, k] for k, f in enumerate(STEP_LOG_FIELDS)}
+
+
 def schedule_values(static, sched, atol_=None):
     """``(n_step, Δt_eff, atol, ω, h_max)`` of a step loop: from ``sched`` (a traced
     ``(3,)`` array ``[n_step, Δt_eff, atol]``: the program does not depend on the
@@ -345,7 +385,8 @@ def next_toggle(delta, delta_p, k, valid):
 def rkc(n_step: int | None, dt_eff: float | None, lp: ListParams, atol: float | None, *,
         s_max: int = S_MAX,
         rho_scale: float = 1.0, rho_guard: bool = True, stage_contacts: bool = True,
-        kink_lock="default", predict: bool = True, stage_fit: bool = True):
+        kink_lock="default", predict: bool = True, stage_fit: bool = True,
+        log=None):
     """The RKC2 stepper of the run engine.
 
     Args:
@@ -361,6 +402,10 @@ def rkc(n_step: int | None, dt_eff: float | None, lp: ListParams, atol: float | 
         at predicted contact changes (:data:`PREDICT_MIN`, :data:`PREDICT_PAD`);
         stage_fit: shorten a step to one stage fewer where that is cheaper per unit
         time (:func:`fit_stages`).
+      log: None, or a host function called at every step (accepted or rejected) with
+        one ``(len(STEP_LOG_FIELDS),)`` float64 record (:class:`StepLog` collects them;
+        diagnostics of the controller, ``benchmarks/bench_rkc_step_log.py``). It adds
+        a host callback per step and leaves the numbers unchanged; one sample.
     Returns:
       :class:`Stepper`: ``init(s0 (B, N, 2), system[, step, sched]) -> RKCState`` and the
       per-sample ``advance(state1, acc1, system1, nsteps, measure[, atol_, sched])`` (no
@@ -676,6 +721,13 @@ def rkc(n_step: int | None, dt_eff: float | None, lp: ListParams, atol: float | 
             since = jnp.where(accept, st.since + 1, jnp.where(grow, RHO_EVERY, st.since))
             do_probe = since >= RHO_EVERY
             iters = jnp.where(grow, RHO_ITERS_GUARD, RHO_ITERS)  # the probe's, if any
+            if log is not None:
+                rec = [(st.step.astype(h.dtype) + u_a - u0) * dt_eff, h, ns, err, accept,
+                       cut if predict else False, c.rejected, jnp.sum(tog),
+                       last | split, st.h, st.rho, jnp.where(do_probe, iters, 0),
+                       accept & (drift_b >= 0.5 * lp.skin)]
+                jax.debug.callback(log, jnp.stack([jnp.asarray(x, h.dtype) for x in rec]),
+                                   ordered=False)
             s_new = jnp.where(accept, ys, y0)
             prev = dict(sig_p=jnp.where(accept, ev.sigma, c.sig_p),
                         f2_p=jnp.where(accept, ev.f2, c.f2_p),
