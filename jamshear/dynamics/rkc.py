@@ -721,13 +721,6 @@ def rkc(n_step: int | None, dt_eff: float | None, lp: ListParams, atol: float | 
             since = jnp.where(accept, st.since + 1, jnp.where(grow, RHO_EVERY, st.since))
             do_probe = since >= RHO_EVERY
             iters = jnp.where(grow, RHO_ITERS_GUARD, RHO_ITERS)  # the probe's, if any
-            if log is not None:
-                rec = [(st.step.astype(h.dtype) + u_a - u0) * dt_eff, h, ns, err, accept,
-                       cut if predict else False, c.rejected, jnp.sum(tog),
-                       last | split, st.h, st.rho, jnp.where(do_probe, iters, 0),
-                       accept & (drift_b >= 0.5 * lp.skin)]
-                jax.debug.callback(log, jnp.stack([jnp.asarray(x, h.dtype) for x in rec]),
-                                   ordered=False)
             s_new = jnp.where(accept, ys, y0)
             prev = dict(sig_p=jnp.where(accept, ev.sigma, c.sig_p),
                         f2_p=jnp.where(accept, ev.f2, c.f2_p),
@@ -749,6 +742,12 @@ def rkc(n_step: int | None, dt_eff: float | None, lp: ListParams, atol: float | 
             # stays at y0, which passed that test before the step (or the list was just
             # built there), so only an accepted end can need a rebuild
             need = accept & (drift_b >= 0.5 * lp.skin)
+            if log is not None:  # (c.st: the state at the step's start)
+                rec = [(c.st.step.astype(h.dtype) + u_a - u0) * dt_eff, h, ns, err, accept,
+                       cut if predict else False, c.rejected, jnp.sum(tog),
+                       last | split, c.st.h, c.st.rho, jnp.where(do_probe, iters, 0), need]
+                jax.debug.callback(log, jnp.stack([jnp.asarray(x, h.dtype) for x in rec]),
+                                   ordered=False)
             pend = dict(pend_p=jnp.where(keep_m, c.pend_a + wa, c.pend_p),
                         pend_a=jnp.where(keep_m, wb, c.pend_a))
             return c._replace(st=st, tau=jnp.where(accept, tau_b, c.tau), ev=ev, **pend,
