@@ -125,6 +125,15 @@ def setup(packing, g0):
     return s0, system, ListParams(r_cut, SKIN, int(cap))
 
 
+def add_cycle_args(ap, omega=1e-5, atol=2e-9):
+    """``--packing``, ``--omega``, ``--gamma0``, ``--atol`` of the scripts that drive one
+    sample through a cycle (bench_rkc_step_log.py, rkc_local_error.py)."""
+    ap.add_argument("--packing", default="ref", help="packing spec (module docstring)")
+    ap.add_argument("--omega", type=float, default=omega)
+    ap.add_argument("--gamma0", type=float, default=0.01)
+    ap.add_argument("--atol", type=float, default=atol)
+
+
 _CHUNKS: dict = {}
 MEASURE = False  # --measure: time the measured cycle's program (both integrators)
 

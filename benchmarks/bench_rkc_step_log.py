@@ -84,25 +84,23 @@ def summary(log: dict, period: float, h_max: float, bins: int) -> dict:
 
 
 def main():
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    import bench_integrators as B
+
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--packing", default="ref", help="as bench_integrators.py")
-    ap.add_argument("--omega", type=float, default=1e-5)
-    ap.add_argument("--gamma0", type=float, default=0.01)
-    ap.add_argument("--atol", type=float, default=2e-9)
+    B.add_cycle_args(ap)
     ap.add_argument("--cycles", type=int, default=1, help="cycles from the packing; "
                     "the last one is logged")
     ap.add_argument("--bins", type=int, default=20)
     ap.add_argument("--json", help="append the row to this JSON file")
     args = ap.parse_args()
 
-    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
     import jax
     import jax.numpy as jnp
 
     import jamshear
 
     jamshear.enable_x64()
-    import bench_integrators as B
     from jamshear import accumulate as A
     from jamshear import oscillatory as R
     from jamshear.analysis import moduli as M

@@ -27,11 +27,11 @@ import numpy as np
 
 
 def main():
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    import bench_integrators as B
+
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--packing", default="ref", help="as bench_integrators.py")
-    ap.add_argument("--omega", type=float, default=1e-5)
-    ap.add_argument("--gamma0", type=float, default=0.01)
-    ap.add_argument("--atol", type=float, default=2e-9)
+    B.add_cycle_args(ap)
     ap.add_argument("--t", type=float, nargs="+", default=[1000.0],
                     help="times into the cycle [τ0] at which to test")
     ap.add_argument("--factors", type=float, nargs="*",
@@ -41,14 +41,12 @@ def main():
     ap.add_argument("--json", help="append the rows to this JSON file")
     args = ap.parse_args()
 
-    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
     import jax
     import jax.numpy as jnp
 
     import jamshear
 
     jamshear.enable_x64()
-    import bench_integrators as B
     from jamshear import accumulate as A
     from jamshear import oscillatory as R
     from jamshear.dynamics import rkc
