@@ -73,15 +73,15 @@ def main():
         s = co.shape[1] - 1
         f0 = f(y0, pairs, t0)
         ym2, ym1 = y0, y0 + co[2, 1] * h * f0
-        for j in range(2, s + 1):
-            y = ((1 - co[0, j] - co[1, j]) * y0 + co[0, j] * ym1 + co[1, j] * ym2
-                 + co[2, j] * h * f(ym1, pairs, t0 + co[4, j - 1] * h) + co[3, j] * h * f0)
+        for j in range(2, s + 1):  # the stepper's own stage formula
+            cj = rkc.stage_scalars(co, j, h, 0.0)
+            y = rkc.stage_update(cj, y0, ym1, ym2, f(ym1, pairs, t0 + co[4, j - 1] * h), f0)
             ym2, ym1 = ym1, y
         fb = f(ym1, pairs, t0 + h)
         return ym1, L * (12.0 * (y0 - ym1) + 6.0 * h * (f0 + fb)) / 15.0
 
     def step(y0, pairs, t0, h, rho):
-        s = max(2, 1 + int(np.floor(np.sqrt(1.0 + 1.54 * h * rho))))
+        s = int(rkc.stages_for(h, rho))
         return cheb(y0, pairs, t0, h, jnp.asarray(rkc.coefficients(s))), s
 
     def reference(y0, pairs, t0, h, rho, m):

@@ -454,6 +454,9 @@ def rkc(n_step: int | None, dt_eff: float | None, lp: ListParams, atol: float | 
         ``[n_step, Δt_eff, atol]``) replaces the stepper's schedule
         (:func:`schedule_values`)."""
         n_step, dt_eff, tol, omega, h_max = schedule_values(static, sched, atol_)
+        # ``measure``: a Python bool (the measured sums compiled in or out) or a traced one
+        static_m = isinstance(measure, bool)
+        measures = not static_m or measure  # the program has the measured sums
         Kh = acc.sum_sin.shape[-1]
         # time τ since the chunk start as a (fractional) grid position u = u0 + τ/Δt_eff,
         # so phase and strain are jamshear.protocol's θ(u), γ(u); the chunk end is the
@@ -704,8 +707,8 @@ def rkc(n_step: int | None, dt_eff: float | None, lp: ListParams, atol: float | 
                 a = a._replace(toggles=a.toggles + tog, prev_contact=eb.contact)
                 return tuple(getattr(a, f) for f in MEASURED)
 
-            keep_m = accept if isinstance(measure, bool) else accept & measure
-            if not (isinstance(measure, bool) and not measure):
+            keep_m = accept if static_m else accept & measure
+            if measures:
                 sub = tuple(getattr(acc, f) for f in MEASURED)
                 sub = jax.lax.cond(keep_m, measured, lambda x: x, sub)
                 acc = acc._replace(**dict(zip(MEASURED, sub)))
@@ -759,7 +762,7 @@ def rkc(n_step: int | None, dt_eff: float | None, lp: ListParams, atol: float | 
 
         c = jax.lax.while_loop(cond, rebuild_then_steps, c0)
         acc = c.acc
-        if not (isinstance(measure, bool) and not measure):
+        if measures:
             def flush(sub):  # the chunk's last two points, with the weight they gathered
                 a = acc._replace(**dict(zip(MEASURED, sub)))
                 sp, cp = A.harmonic_weights(phase(c.u_p, n_step), Kh)
@@ -769,7 +772,7 @@ def rkc(n_step: int | None, dt_eff: float | None, lp: ListParams, atol: float | 
                 return tuple(getattr(a, f) for f in MEASURED)
 
             sub = tuple(getattr(acc, f) for f in MEASURED)
-            sub = flush(sub) if isinstance(measure, bool) else jax.lax.cond(
+            sub = flush(sub) if static_m else jax.lax.cond(
                 measure, flush, lambda x: x, sub)
             acc = acc._replace(**dict(zip(MEASURED, sub)))
         out = c.st._replace(step=st.step + nsteps)
