@@ -29,6 +29,12 @@ process) and ``warm`` the second, which finds every program compiled in memory.
 
 ``--code DIR`` runs another checkout's ``jamshear`` (put first on ``PYTHONPATH``, the
 processes start in a temporary directory) to compare two versions of the same command.
+
+``--limit A B`` scores the run files (the last call of each integrator): each cycle's
+G'_1, G''_1 against Euler's Δt → 0 limit 2 G(Δt/2) − G(Δt), from two of
+``bench_integrators.py``'s Euler cache files (``--euler-cache``) of the same start, Δt
+and Δt/2, and the run's force evaluations. ``--score DIR`` scores the run files that an
+earlier ``--keep DIR`` kept, without running anything.
 """
 
 from __future__ import annotations
@@ -39,6 +45,8 @@ import os
 import sys
 import tempfile
 from pathlib import Path
+
+import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_startup import call  # noqa: E402
@@ -71,9 +79,28 @@ def same_process(calls, env, cwd) -> list[float]:
     return json.loads([x for x in r.stdout.splitlines() if x.startswith("BENCH ")][-1][6:])
 
 
+def euler_limit(files) -> np.ndarray:
+    """``(G'_1, G''_1)`` of Euler's Δt → 0 limit from its cache files at Δt and Δt/2."""
+    g = [np.asarray(json.loads(Path(f).read_text())["G"][0], float) for f in files]
+    return 2.0 * g[1] - g[0]
+
+
+def score(run_file, limit) -> dict:
+    """Per-cycle errors of ``G'_1, G''_1`` [k] (sample 0) against ``limit``, and the run's
+    force evaluations."""
+    import h5py
+
+    with h5py.File(run_file, "r") as f:
+        g = np.stack([f["G_storage_cycle"][0], f["G_loss_cycle"][0]], axis=-1)  # (C, 2)
+        evals = int(f["integrator/force_evaluations"][0])
+        atol = f.attrs.get("atol")
+    return dict(force_evaluations=evals, atol=None if atol is None else float(atol),
+                errors=[[float(x) for x in row] for row in g - limit])
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--packing", required=True, help="a `jamshear prepare` packing file")
+    ap.add_argument("--packing", help="a `jamshear prepare` packing file (required but with --score)")
     ap.add_argument("--sample", default="0", help="--samples of jamshear run (default 0)")
     ap.add_argument("--omega", type=float, default=1e-4)
     ap.add_argument("--gamma0", type=float, default=0.01)
@@ -85,8 +112,23 @@ def main() -> None:
                     help="all commands in one process (jamshear.cli.main), in the order given")
     ap.add_argument("--atol", type=float, help="--atol of the rkc calls (default: its default)")
     ap.add_argument("--keep", help="copy the run files of the last call of each integrator here")
+    ap.add_argument("--limit", nargs=2, metavar=("DT", "DT2"),
+                    help="Euler cache files at Δt and Δt/2: score the run files against "
+                         "their Richardson limit")
+    ap.add_argument("--score", metavar="DIR", help="only score the run files kept in DIR")
     ap.add_argument("--json", help="write the rows here")
     args = ap.parse_args()
+    if args.score:
+        if not args.limit:
+            raise SystemExit("--score needs --limit")
+        lim = euler_limit(args.limit)
+        out = {p.stem: score(p, lim) for p in sorted(Path(args.score).glob("*.h5"))}
+        print(json.dumps(out, indent=1))
+        if args.json:
+            Path(args.json).write_text(json.dumps(out, indent=1) + "\n")
+        return
+    if not args.packing:
+        raise SystemExit("--packing is required")
     packing = str(Path(args.packing).resolve())
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -119,6 +161,10 @@ def main() -> None:
                 r = call(argv(integ), env, cwd=tmp)
                 rows.append(dict(integrator=integ, call=kind, **{k: round(v, 2) for k, v in r.items()}))
                 print(json.dumps(rows[-1]), flush=True)
+        if args.limit:
+            lim = euler_limit(args.limit)
+            scores = {integ: score(tmp / f"{integ}.h5", lim) for integ in args.integrators}
+            print(json.dumps(scores), flush=True)
         if args.keep:
             import shutil
 
@@ -134,6 +180,8 @@ def main() -> None:
             head[f"ratio_{kind}"] = round(w["euler"] / w["rkc"], 2)
             print(f"{kind}: Euler {w['euler']:.1f} s / RKC {w['rkc']:.1f} s = "
                   f"{w['euler'] / w['rkc']:.2f}x")
+    if args.limit:
+        head["scores"] = scores
     if args.json:
         Path(args.json).write_text(json.dumps(dict(head, rows=rows), indent=1) + "\n")
 
