@@ -100,7 +100,7 @@ def score(run_file, limit) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--packing", help="a `jamshear prepare` packing file (required but with --score)")
+    ap.add_argument("--packing", help="a `jamshear prepare` packing file (required unless --score)")
     ap.add_argument("--sample", default="0", help="--samples of jamshear run (default 0)")
     ap.add_argument("--omega", type=float, default=1e-4)
     ap.add_argument("--gamma0", type=float, default=0.01)
